@@ -1,0 +1,29 @@
+# semmap: `make demo` and `make test` are all a new user needs.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.semmap-installed
+DEMO_DIR ?= outputs/demo
+
+.PHONY: install demo test bench clean
+
+install: $(STAMP)
+
+# Re-installs only when the package definition changed; otherwise this is a no-op.
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade "pip>=24"
+	$(PY) -m pip install --quiet -e '.[dev]'
+	@touch $(STAMP)
+
+demo: install
+	$(PY) evaluate.py task=inspect data=synthetic output_dir=$(DEMO_DIR)/inspect
+
+test: install
+	$(PY) -m pytest -q
+
+bench: install
+	$(PY) -m benchmarks
+
+clean:
+	rm -rf outputs multirun .pytest_cache

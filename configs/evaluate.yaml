@@ -1,0 +1,18 @@
+# python evaluate.py task=<task> data=<dataset> output_dir=DIR [key=value ...]
+defaults:
+  - data: synthetic
+  - task: inspect
+  - _self_
+
+output_dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+seed: 0
+device: cpu  # or cuda
+
+hydra:
+  run:
+    dir: ${output_dir}
+  sweep:
+    dir: ${output_dir}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

@@ -1,0 +1,1 @@
+"""Datasets yielding RGBDFrame records, training transforms and the LightningDataModule."""

@@ -1,0 +1,117 @@
+"""Render procedural rooms into ScanNet's exported layout, once, into a cache folder."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from semmap.data.scannet import TSV_NAME, ScanNetDataset
+from semmap.data.synthetic.layout import PATTERN, RAW_CATEGORIES, ROOM_KINDS, sample_room
+from semmap.data.synthetic.path import camera_path
+from semmap.data.synthetic.render import SceneArrays, cast, incidence_cos, shade_hits
+from semmap.data.synthetic.sensor import depth_to_mm, noisy_colour, noisy_depth
+from semmap.types import Intrinsics
+from semmap.utils.io import write_rgb
+
+log = logging.getLogger(__name__)
+
+GENERATOR_VERSION = 1
+DEPTH_CAMERA = Intrinsics(577.87, 577.87, 319.5, 239.5, 640, 480)  # ScanNet's depth camera
+COLOUR_CAMERA = Intrinsics(860.0, 860.0, 479.5, 359.5, 960, 720)  # a larger colour image, slightly wider view
+
+
+def default_cache_dir() -> Path:
+    """$SEMMAP_CACHE, else ~/.cache/semmap."""
+    return Path(os.environ.get("SEMMAP_CACHE", Path.home() / ".cache" / "semmap"))
+
+
+def _matrix_text(M: np.ndarray) -> str:
+    return "\n".join(" ".join(f"{v:.9f}" for v in row) for row in M) + "\n"
+
+
+def _intrinsic_4x4(K: Intrinsics) -> np.ndarray:
+    M = np.eye(4)
+    M[:3, :3] = K.K.numpy()
+    return M
+
+
+def write_tsv(path: Path) -> None:
+    """A label TSV with ScanNet's columns for the raw categories the generator uses."""
+    header = ["id", "raw_category", "category", "count", "nyu40id", "eigen13id", "nyuClass", "nyu40class"]
+    rows = ["\t".join(header)]
+    for raw, name, nyu, nyu_name in RAW_CATEGORIES:
+        rows.append("\t".join([str(raw), name, name, "1", str(nyu), "0", nyu_name, nyu_name]))
+    path.write_text("\n".join(rows) + "\n")
+
+
+def render_scene(folder: Path, kind: str, num_frames: int, seed: int, step: float, progress: bool) -> None:
+    """One room of the given kind rendered along a camera path into folder (ScanNet layout)."""
+    rng = np.random.default_rng(seed)
+    room = sample_room(rng, kind)
+    scene = SceneArrays.from_room(room)
+    poses = camera_path(room, num_frames, rng, step)
+    generator = torch.Generator().manual_seed(seed)
+    for sub in ("color", "depth", "pose", "intrinsic", "label-filt"):
+        (folder / sub).mkdir(parents=True, exist_ok=True)
+    (folder / "intrinsic" / "intrinsic_color.txt").write_text(_matrix_text(_intrinsic_4x4(COLOUR_CAMERA)))
+    (folder / "intrinsic" / "intrinsic_depth.txt").write_text(_matrix_text(_intrinsic_4x4(DEPTH_CAMERA)))
+    (folder / "intrinsic" / "extrinsic_color.txt").write_text(_matrix_text(np.eye(4)))
+    (folder / "intrinsic" / "extrinsic_depth.txt").write_text(_matrix_text(np.eye(4)))
+    glass = scene.pattern == PATTERN["glass"]
+    for i in tqdm(range(num_frames), desc=f"rendering {folder.name} ({kind})", disable=not progress, leave=False):
+        T_wc = poses[i]
+        z, surface, axis, rays = cast(scene, DEPTH_CAMERA, T_wc)
+        depth = noisy_depth(z, incidence_cos(axis, rays), glass[surface], generator)
+        cv2.imwrite(str(folder / "depth" / f"{i}.png"), depth_to_mm(depth))
+        z_c, surface_c, axis_c, rays_c = cast(scene, COLOUR_CAMERA, T_wc)
+        rgb = shade_hits(scene, T_wc, z_c, surface_c, axis_c, rays_c)
+        write_rgb(folder / "color" / f"{i}.jpg", noisy_colour(rgb, generator), jpeg_quality=92)
+        cv2.imwrite(str(folder / "label-filt" / f"{i}.png"), scene.raw[surface_c].numpy().astype(np.uint16))
+        (folder / "pose" / f"{i}.txt").write_text(_matrix_text(T_wc.numpy()))
+    (folder / "room.json").write_text(json.dumps({"kind": kind, "size_m": room.size.tolist(),
+                                                  "boxes": len(room.boxes), "seed": seed}, indent=1))
+
+
+def generate_scenes(root: str | Path | None = None, num_scenes: int = 5, frames_per_scene: int = 60, seed: int = 0,
+                    step: float = 0.03, progress: bool = True) -> Path:
+    """Render the scenes unless a finished copy with the same parameters is cached; returns its folder."""
+    base = Path(root) if root is not None else default_cache_dir() / "synthetic"
+    key = f"v{GENERATOR_VERSION}-seed{seed}-scenes{num_scenes}-frames{frames_per_scene}-step{step:g}"
+    target = base / key
+    if (target / "COMPLETE").is_file():
+        return target
+    base.mkdir(parents=True, exist_ok=True)
+    tmp = base / f".{key}.partial-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    kinds = list(ROOM_KINDS)
+    order = np.random.default_rng(seed).permutation(len(kinds))
+    log.info("generating %d synthetic scenes into %s", num_scenes, target)
+    for k in tqdm(range(num_scenes), desc="synthetic scenes", disable=not progress):
+        render_scene(tmp / f"scene{k:04d}_00", kinds[order[k % len(kinds)]], frames_per_scene,
+                     seed * 1000 + k, step, progress)
+    write_tsv(tmp / TSV_NAME)
+    (tmp / "COMPLETE").write_text(json.dumps({"version": GENERATOR_VERSION, "seed": seed, "num_scenes": num_scenes,
+                                              "frames_per_scene": frames_per_scene, "step": step}) + "\n")
+    try:
+        os.replace(tmp, target)
+    except OSError:  # another process finished first
+        shutil.rmtree(tmp, ignore_errors=True)
+    return target
+
+
+def SyntheticScenes(root=None, num_scenes: int = 5, frames_per_scene: int = 60, seed: int = 0, step: float = 0.03,
+                    scenes=None, every_n: int = 1, image_size=None, progress: bool = True) -> ScanNetDataset:
+    """The synthetic scenes (rendered on first use) read back through the ScanNet loader."""
+    folder = generate_scenes(root, num_scenes, frames_per_scene, seed, step, progress)
+    dataset = ScanNetDataset(folder, scenes=scenes, every_n=every_n, image_size=image_size,
+                             label_map=folder / TSV_NAME)
+    dataset.name = "synthetic"
+    return dataset

@@ -1,0 +1,1 @@
+"""Metrics (confusion matrices, trajectories, maps), reports and figures."""

@@ -1,0 +1,1 @@
+"""File formats shared by several layers (bottom layer: depends only on types, geometry, utils)."""

@@ -1,0 +1,1 @@
+"""Pure tensor functions: projection, rigid transforms, alignment, voxel keys."""
