@@ -1,0 +1,1 @@
+"""Speed and memory figures (`make bench`): each bench_*.py measures against a reference in the same run."""
