@@ -10,7 +10,7 @@ from typing import Callable
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import MissingMandatoryValue, OmegaConfBaseException
 
-from semmap.errors import SemmapError
+from semmap.errors import ConfigError, SemmapError
 from semmap.utils.io import write_text_atomic
 
 log = logging.getLogger(__name__)
@@ -41,6 +41,20 @@ def user_error_message(error: BaseException) -> str | None:
     return None
 
 
+def missing_keys(cfg, prefix: str = "") -> list[str]:
+    """Dotted keys whose value is ??? (not through interpolations, which point at them)."""
+    found = []
+    for key in cfg.keys() if isinstance(cfg, DictConfig) else range(len(cfg)):
+        path = f"{prefix}{key}"
+        if OmegaConf.is_missing(cfg, key):
+            found.append(path)
+            continue
+        node = cfg._get_node(key)
+        if not OmegaConf.is_interpolation(cfg, key) and OmegaConf.is_config(node):
+            found += missing_keys(node, path + ".")
+    return found
+
+
 def run_task(cfg: DictConfig):
     """Resolve and save the config, then call cfg.task.run(cfg, output_dir)."""
     global _task_started
@@ -48,6 +62,9 @@ def run_task(cfg: DictConfig):
     from hydra.utils import instantiate
 
     try:
+        missing = missing_keys(cfg)
+        if missing:
+            raise ConfigError(f"{', '.join(missing)} must be set, e.g. on the command line: {missing[0]}=...")
         out = output_dir()
         out.mkdir(parents=True, exist_ok=True)
         OmegaConf.resolve(cfg)

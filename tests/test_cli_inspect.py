@@ -1,0 +1,84 @@
+"""evaluate.py task=inspect end to end, and how the entry points treat user mistakes."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from conftest import REPO, shared_path
+
+
+def evaluate(*overrides: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(REPO / "evaluate.py"), *overrides], cwd=REPO, capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_inspect_real_frames(tmp_path):
+    root = shared_path("7scenes_tsdf_fusion_python", "data")
+    run = evaluate("task=inspect", "data=frames", f"data.root={root}", "task.sheet_frames=3", f"output_dir={tmp_path}")
+    assert run.returncode == 0, run.stderr
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["scenes"] == 1 and report["frames"] == 50 and report["skipped"] == {}
+    assert report["image_size"] == [480, 640]
+    # reference: the raw PNGs read directly (millimetres; 0 and 7-Scenes' 65535 = no reading)
+    raw = np.concatenate([cv2.imread(str(p), cv2.IMREAD_UNCHANGED).ravel() for p in sorted(root.glob("*.depth.png"))])
+    assert (raw == 65535).any()  # these files do hold the invalid marker, which must not count as 65.5 m
+    valid = raw[(raw > 0) & (raw < 65535)] / 1000.0
+    assert report["depth_m"]["min"] == pytest.approx(valid.min(), abs=1e-6)
+    assert report["depth_m"]["max"] == pytest.approx(valid.max(), abs=1e-6)
+    assert report["depth_m"]["median"] == pytest.approx(np.median(valid), abs=0.001)
+    assert report["depth_m"]["valid_fraction"] == pytest.approx(valid.size / raw.size)
+    assert report["labelled_frames"] == 0 and sum(report["class_pixels"].values()) == 0
+    assert (tmp_path / "contact_sheet.png").stat().st_size > 10_000
+    assert "data:" in (tmp_path / "config.yaml").read_text()  # the resolved config is saved
+    assert "50 usable frame(s)" in run.stdout
+
+
+def test_inspect_scannet_counts_skips_and_classes(tmp_path, scannet_root):
+    run = evaluate("task=inspect", "data=scannet", f"data.root={scannet_root}", f"output_dir={tmp_path}")
+    assert run.returncode == 0, run.stderr
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["frames"] == 3 and report["skipped"] == {"invalid_pose": 1}
+    assert sum(report["class_pixels"].values()) == 3 * 480 * 640
+    assert report["class_pixels"]["wall"] > 0 and report["class_pixels"]["chair"] > 0
+    assert set(report["class_pixels"]) >= {"unlabelled", "wall", "otherfurniture"}
+
+
+def test_inspect_selected_scenes(tmp_path, scannet_root):
+    run = evaluate("task=inspect", "data=scannet", f"data.root={scannet_root}", "data.scenes=[scene0000_00]",
+                   f"output_dir={tmp_path}")
+    assert run.returncode == 0, run.stderr
+    assert json.loads((tmp_path / "report.json").read_text())["scene_names"] == ["scene0000_00"]
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (["data=frames", "data.root=/no/such/folder"], "error: /no/such/folder: frames root not found"),
+        (["data=scannet"], "error: data.root must be set"),
+        (["data=frames", "data.every_n=0", f"data.root={shared_path('7scenes_tsdf_fusion_python', 'data')}"],
+         "error: data.every_n must be a whole number"),
+        (["no_such_key=1"], "Could not override 'no_such_key'"),
+        (["data=no_such_dataset"], "no_such_dataset"),
+    ],
+)
+def test_user_errors_exit_2_without_traceback(tmp_path, overrides, message):
+    run = evaluate("task=inspect", *overrides, f"output_dir={tmp_path / 'out'}")
+    assert run.returncode == 2, (run.stdout, run.stderr)
+    assert message in run.stderr
+    assert "Traceback" not in run.stderr
+    assert not (tmp_path / "out" / "report.json").exists()
+
+
+def test_default_output_dir_is_dated(tmp_path):
+    root = shared_path("7scenes_tsdf_fusion_python", "data")
+    run = subprocess.run([sys.executable, str(REPO / "evaluate.py"), "task=inspect", "data=frames",
+                          f"data.root={root}", "data.every_n=25", "task.sheet_frames=1", "--cfg", "job",
+                          "--resolve"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    line = next(line for line in run.stdout.splitlines() if line.startswith("output_dir:"))
+    assert Path(line.split(":", 1)[1].strip()).parts[0] == "outputs"

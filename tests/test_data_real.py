@@ -1,0 +1,150 @@
+"""The loaders on the real RGB-D data in ../shared/data: values as the provenance files state them."""
+
+import numpy as np
+import pytest
+import torch
+
+from semmap.classes import NUM_CLASSES
+from semmap.data.frames import FramesDataset, RedwoodDataset
+from semmap.data.nyu import NYUDataset
+from semmap.data.replica import ReplicaDataset
+from semmap.data.scannet import ScanNetDataset, read_label_tsv
+from semmap.data.tum import TUMDataset
+from semmap.geometry.projection import project_points, transform_points, unproject_depth
+from semmap.geometry.se3 import invert, is_rigid
+
+from conftest import shared_path
+
+
+def depth_range(frame):
+    valid = frame.depth[frame.depth > 0]
+    return float(valid.min()), float(valid.max())
+
+
+def reprojection_residual(src, dst) -> np.ndarray:
+    """|depth difference| (m) of src's points seen in dst where both have depth."""
+    points_c = unproject_depth(src.depth[0].double(), src.K).reshape(-1, 3)
+    points_c = points_c[points_c[:, 2] > 0]
+    points_w = transform_points(src.T_wc, points_c)
+    in_dst = transform_points(invert(dst.T_wc), points_w)
+    uv, z = project_points(in_dst, dst.K)
+    u, v = uv[:, 0].round().long(), uv[:, 1].round().long()
+    ok = (z > 0) & (u >= 0) & (u < dst.width) & (v >= 0) & (v < dst.height)
+    measured = dst.depth[0].double()[v[ok], u[ok]]
+    has = measured > 0
+    return (measured[has] - z[ok][has]).abs().numpy()
+
+
+def test_seven_scenes_frames(seven_scenes):
+    assert len(seven_scenes) == 50 and seven_scenes.scenes == ["data"]
+    frame = seven_scenes[0]
+    assert frame.rgb.shape == (3, 480, 640) and frame.depth.shape == (1, 480, 640)
+    assert torch.allclose(frame.K, torch.tensor([[585.0, 0, 320], [0, 585.0, 240], [0, 0, 1]], dtype=torch.float64))
+    lo, hi = depth_range(frame)
+    assert 0.7 < lo < 1.5 and 2.0 < hi < 3.6
+    poses = torch.stack([f.T_wc for f in seven_scenes])
+    assert is_rigid(poses, tol=1e-3)  # stored with 7-8 digits: orthonormal to about 2e-4
+    path = (poses[1:, :3, 3] - poses[:-1, :3, 3]).norm(dim=1).sum()
+    assert 0.18 < float(path) < 0.22  # provenance: about 0.196 m over the 50 frames
+    # poses are camera-to-world with OpenCV axes: frame 49 re-projects onto frame 0 within a centimetre
+    assert np.median(reprojection_residual(seven_scenes[49], seven_scenes[0])) < 0.012
+
+
+def test_3dmatch_frames():
+    ds = FramesDataset(shared_path("3dmatch_sun3d_nvblox", "3dmatch"))
+    assert len(ds) == 5 and [r.frame_id for r in ds.records][-1] == "frame-000422"
+    frame = ds[0]
+    assert frame.K[0, 0].item() == pytest.approx(570.342205) and frame.K[0, 2].item() == 320.0
+    lo, hi = depth_range(frame)
+    assert 1.2 < lo and hi < 8.0
+    assert is_rigid(torch.stack([f.T_wc for f in ds]), tol=1e-3)
+
+
+def test_replica_nice_slam_export():
+    ds = ReplicaDataset(shared_path("replica_office0_nvblox", "replica"))
+    assert len(ds) == 4 and ds.scenes == ["office0"]
+    frame = ds[0]
+    assert frame.rgb.shape == (3, 680, 1200)
+    assert frame.K.tolist() == [[600.0, 0, 599.5], [0, 600.0, 339.5], [0, 0, 1]]
+    lo, hi = depth_range(frame)
+    assert 1.0 < lo < 1.2 and 3.5 < hi < 3.7  # depth PNG / 6553.5
+    assert is_rigid(torch.stack([f.T_wc for f in ds]), tol=1e-5)
+    assert np.median(reprojection_residual(ds[3], ds[0])) < 0.002  # renders: sub-millimetre
+
+
+def test_redwood_sequence():
+    ds = RedwoodDataset(shared_path("open3d_rgbd_test_data", "examples", "test_data", "RGBD"))
+    assert len(ds) == 5
+    frame = ds[4]
+    assert frame.K[0, 0].item() == 525.0 and frame.K[0, 2].item() == 319.5
+    lo, hi = depth_range(frame)
+    assert 0.9 < lo and hi < 2.8
+    assert is_rigid(torch.stack([f.T_wc for f in ds]), tol=1e-3)
+    assert np.median(reprojection_residual(ds[4], ds[0])) < 0.02
+
+
+def test_redwood_camera_json_matches_default():
+    root = shared_path("open3d_rgbd_test_data", "examples", "test_data")
+    ds = RedwoodDataset(root / "RGBD", camera_file=str(root / "camera_primesense.json"))
+    assert ds.camera == (525.0, 525.0, 319.5, 239.5)
+
+
+def test_nyu_labels_map_to_the_20_classes():
+    ds = NYUDataset(shared_path("nyudv2_multitask_refinenet"))
+    assert len(ds) == 2
+    by_id = {f.frame_id: f for f in ds}
+    # 000433 holds nyu40 ids 1,2,9,11,22,38,39,40: wall, floor, window, picture, otherfurniture; the rest unlabelled
+    assert set(by_id["000433"].label.unique().tolist()) == {0, 1, 2, 9, 11, 20}
+    assert set(by_id["000464"].label.unique().tolist()) == {0, 1, 2, 6, 7, 11, 20}
+    lo, hi = depth_range(by_id["000433"])
+    assert 1.4 < lo and hi < 6.0  # /5000
+
+
+def test_scannet_tsv_maps_raw_ids_through_nyu40():
+    lut = read_label_tsv(shared_path("scannet_meta", "scannetv2-labels.combined.tsv"))
+    assert lut[1] == 1  # wall
+    assert lut[2] == 5  # chair -> nyu40 5 -> class 5
+    assert lut[3] == 2  # floor
+    assert lut[15] == 11  # picture
+    assert lut[41] == 0  # ceiling (nyu40 22) is not a benchmark class
+    assert lut[56] == 20  # trash can -> otherfurniture
+    assert lut.max() < NUM_CLASSES
+
+
+def test_scannet_registers_colour_and_labels_and_skips_lost_poses(scannet_root, seven_scenes, caplog):
+    with caplog.at_level("WARNING"):
+        ds = ScanNetDataset(scannet_root)
+    assert len(ds) == 3 and ds.skipped["invalid_pose"] == 1
+    assert "skipped 1 frame(s): invalid_pose" in caplog.text
+    frame = ds[1]
+    original = seven_scenes[5]
+    assert frame.rgb.shape == (3, 480, 640)
+    # colour went up to 1296x968 and came back through the two intrinsics
+    assert float((frame.rgb - original.rgb).abs().mean()) < 0.02
+    expected = torch.where(original.depth[0] >= 1.5, 1, 5)  # raw 1 wall -> 1, raw 2 chair -> 5
+    assert float((frame.label == expected).float().mean()) > 0.99
+    assert torch.equal(frame.depth, torch.round(original.depth * 1000) / 1000)
+
+
+def test_tum_associates_colour_depth_and_ground_truth(tum_root):
+    ds = TUMDataset(tum_root)
+    assert len(ds) == 3 and ds.skipped["no_matching_rgb"] == 1
+    frame = ds[0]
+    assert frame.K[0, 0].item() == 517.3  # freiburg1 camera, from the sequence name
+    assert float(frame.depth[frame.depth > 0].median()) == pytest.approx(2.42, abs=0.05)  # /5000
+    assert frame.T_wc is not None and is_rigid(frame.T_wc)
+    assert abs(frame.timestamp - 1305031102.179304) < 1e-6
+
+
+def test_image_size_resizes_frames_and_scales_intrinsics(seven_scenes):
+    ds = FramesDataset(seven_scenes.root, image_size=[240, 320])
+    frame = ds[0]
+    assert frame.rgb.shape == (3, 240, 320) and frame.depth.shape == (1, 240, 320)
+    assert frame.K[0, 0].item() == pytest.approx(292.5) and frame.K[0, 2].item() == pytest.approx(159.75)
+    # a resized frame still re-projects onto another resized frame
+    assert np.median(reprojection_residual(ds[49], ds[0])) < 0.015
+
+
+def test_every_n_subsamples(seven_scenes):
+    ds = FramesDataset(seven_scenes.root, every_n=10)
+    assert [r.frame_id for r in ds.records] == [f"frame-{i:06d}" for i in range(0, 50, 10)]

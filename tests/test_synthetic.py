@@ -1,0 +1,72 @@
+"""The embedded synthetic scenes: layout on disk, determinism, geometry, labels and trackable texture."""
+
+import cv2
+import numpy as np
+import torch
+
+from semmap.classes import CLASS_ID, NUM_CLASSES
+from semmap.data.synthetic import SyntheticScenes, generate_scenes
+from semmap.geometry.se3 import is_rigid
+
+from test_data_real import reprojection_residual
+
+
+def test_written_in_scannet_layout_and_read_back(synthetic):
+    assert synthetic.name == "synthetic"
+    assert len(synthetic.scenes) == 5 and len(synthetic) == 300
+    scene_dir = synthetic.root / synthetic.scenes[0]
+    for sub in ("color", "depth", "pose", "intrinsic", "label-filt"):
+        assert (scene_dir / sub).is_dir()
+    colour = cv2.imread(str(scene_dir / "color" / "0.jpg"))
+    assert colour.shape == (720, 960, 3)  # stored larger than depth, as in real scans
+    depth = cv2.imread(str(scene_dir / "depth" / "0.png"), cv2.IMREAD_UNCHANGED)
+    assert depth.dtype == np.uint16 and depth.shape == (480, 640)
+    frame = synthetic[0]
+    assert frame.rgb.shape == (3, 480, 640) and frame.label.shape == (480, 640)
+
+
+def test_frames_are_consistent_rigid_and_labelled(synthetic):
+    frames = [synthetic[i] for i in synthetic.frame_indices(synthetic.scenes[1])]
+    assert is_rigid(torch.stack([f.T_wc for f in frames]), tol=1e-6)
+    steps = torch.stack([b.T_wc[:3, 3] - a.T_wc[:3, 3] for a, b in zip(frames, frames[1:])]).norm(dim=1)
+    assert 0.015 < float(steps.mean()) < 0.05  # a hand-held pace
+    # exact poses: depth of one frame lands on another within the sensor noise
+    assert np.median(reprojection_residual(frames[10], frames[0])) < 0.01
+    for frame in frames[::10]:
+        assert int(frame.label.min()) >= 0 and int(frame.label.max()) < NUM_CLASSES
+        valid = float((frame.depth > 0).float().mean())
+        assert 0.8 < valid < 0.995  # realistic dropouts
+
+
+def test_scenes_cover_most_classes(synthetic):
+    present = set()
+    for i in range(0, len(synthetic), 6):
+        present |= set(synthetic[i].label.unique().tolist())
+    assert {CLASS_ID[n] for n in ("wall", "floor", "chair", "table", "door", "bookshelf")} <= present
+    assert len(present - {0}) >= 15
+
+
+def test_enough_orb_keypoints_to_track(synthetic):
+    orb = cv2.ORB_create(nfeatures=2000)
+    counts = []
+    for i in range(0, len(synthetic), 15):
+        gray = cv2.cvtColor((synthetic[i].rgb.permute(1, 2, 0).numpy() * 255).astype(np.uint8), cv2.COLOR_RGB2GRAY)
+        counts.append(len(orb.detect(gray, None)))
+    assert min(counts) >= 300, counts
+
+
+def test_generation_is_seeded_and_reproducible(tmp_path):
+    a = generate_scenes(tmp_path / "a", num_scenes=1, frames_per_scene=2, seed=7, progress=False)
+    b = generate_scenes(tmp_path / "b", num_scenes=1, frames_per_scene=2, seed=7, progress=False)
+    c = generate_scenes(tmp_path / "c", num_scenes=1, frames_per_scene=2, seed=8, progress=False)
+    for rel in ("scene0000_00/depth/1.png", "scene0000_00/label-filt/1.png", "scene0000_00/color/1.jpg",
+                "scene0000_00/pose/1.txt"):
+        assert (a / rel).read_bytes() == (b / rel).read_bytes()
+    assert (a / "scene0000_00/pose/1.txt").read_bytes() != (c / "scene0000_00/pose/1.txt").read_bytes()
+    # a second call finds the cache instead of rendering again
+    stamp = (a / "COMPLETE").stat().st_mtime_ns
+    assert generate_scenes(tmp_path / "a", num_scenes=1, frames_per_scene=2, seed=7, progress=False) == a
+    assert (a / "COMPLETE").stat().st_mtime_ns == stamp
+    assert not list((tmp_path / "a").glob(".*partial*"))
+    ds = SyntheticScenes(root=tmp_path / "a", num_scenes=1, frames_per_scene=2, seed=7, progress=False)
+    assert len(ds) == 2
