@@ -1,0 +1,90 @@
+"""Every shipped config composes, and every object it describes (`_target_`) can be built."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+from omegaconf import DictConfig, ListConfig, OmegaConf
+
+from conftest import REPO, SHARED_DATA, shared_path
+
+CONFIGS = REPO / "configs"
+PRIMARY = [p.stem for p in sorted(CONFIGS.glob("*.yaml"))]
+
+
+def data_roots(scannet_root: Path, tum_root: Path) -> dict[str, str | None]:
+    return {
+        "synthetic": None,
+        "scannet": str(scannet_root),
+        "replica": str(SHARED_DATA / "replica_office0_nvblox" / "replica"),
+        "tum": str(tum_root),
+        "frames": str(SHARED_DATA / "7scenes_tsdf_fusion_python" / "data"),
+        "redwood": str(SHARED_DATA / "open3d_rgbd_test_data" / "examples" / "test_data" / "RGBD"),
+        "nyu": str(SHARED_DATA / "nyudv2_multitask_refinenet"),
+    }
+
+
+def defaults_groups(primary: str) -> set[str]:
+    """Config groups named in a primary config's defaults list."""
+    spec = yaml.safe_load((CONFIGS / f"{primary}.yaml").read_text()) or {}
+    groups = set()
+    for entry in spec.get("defaults", []):
+        if isinstance(entry, dict):
+            for key in entry:
+                groups.add(key.replace("optional ", "").replace("override ", "").split("@")[0].strip("/ "))
+    return groups
+
+
+def all_options() -> list[tuple[str, str]]:
+    return sorted((p.parent.relative_to(CONFIGS).as_posix(), p.stem) for p in CONFIGS.glob("*/**/*.yaml"))
+
+
+def buildable_nodes(node, path: str = ""):
+    """(path, node) of every config node with a _target_ that is not inside another such node."""
+    if isinstance(node, DictConfig):
+        if "_target_" in node:
+            yield path, node
+            return
+        for key in node.keys():
+            if OmegaConf.is_interpolation(node, key):
+                continue
+            yield from buildable_nodes(node._get_node(key), f"{path}.{key}" if path else str(key))
+    elif isinstance(node, ListConfig):
+        for i, item in enumerate(node):
+            yield from buildable_nodes(item, f"{path}[{i}]")
+
+
+def compose_with(primary: str, overrides: list[str]) -> DictConfig:
+    with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
+        return compose(config_name=primary, overrides=overrides)
+
+
+def test_every_option_belongs_to_a_primary_config():
+    used = set().union(*(defaults_groups(p) for p in PRIMARY))
+    for group, option in all_options():
+        top = group.split("/")[0]
+        assert top in used, f"configs/{group}/{option}.yaml: group '{top}' is in no primary config's defaults"
+
+
+@pytest.mark.parametrize("group, option", all_options())
+def test_compose_and_instantiate(group, option, scannet_root, tum_root):
+    shared_path()  # the data roots below point into ../shared/data
+    primary = next(p for p in PRIMARY if group.split("/")[0] in defaults_groups(p))
+    overrides = [f"{group}={option}"]
+    roots = data_roots(scannet_root, tum_root)
+    data_option = option if group == "data" else "synthetic"
+    if group != "data":
+        overrides.append(f"data={data_option}")
+    if roots[data_option] is not None:
+        overrides.append(f"data.root={roots[data_option]}")
+    cfg = compose_with(primary, overrides)
+    built = 0
+    for path, node in buildable_nodes(cfg):
+        obj = instantiate(node)
+        assert obj is not None, path
+        built += 1
+    assert built > 0 or group not in ("data", "task"), f"{group}={option} builds nothing"
