@@ -37,7 +37,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     report = summarize(dataset)
     frames = [dataset[i] for i in sample_indices(len(dataset), int(cfg.task.sheet_frames))]
     if frames:
-        sheet = contact_sheet(frames, output_dir / "contact_sheet.png", max_depth=cfg.data.max_depth)
+        sheet = contact_sheet(frames, output_dir / "contact_sheet.png")
         report["contact_sheet"] = sheet.name
     write_json_atomic(output_dir / "report.json", report)
     print(format_summary(report))

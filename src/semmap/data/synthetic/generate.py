@@ -23,7 +23,7 @@ from semmap.utils.io import write_rgb
 
 log = logging.getLogger(__name__)
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 DEPTH_CAMERA = Intrinsics(577.87, 577.87, 319.5, 239.5, 640, 480)  # ScanNet's depth camera
 COLOUR_CAMERA = Intrinsics(860.0, 860.0, 479.5, 359.5, 960, 720)  # a larger colour image, slightly wider view
 

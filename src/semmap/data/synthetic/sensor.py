@@ -30,8 +30,8 @@ def noisy_depth(z: Tensor, cos_incidence: Tensor, is_glass: Tensor, generator: t
         neighbour = padded[dy:dy + z.shape[0], dx:dx + z.shape[1]]
         jump |= (neighbour - z).abs() > 0.06 * z
     invalid |= jump & (torch.rand(z.shape, generator=generator) < 0.6)
-    seeds = (torch.rand(z.shape, generator=generator) < 0.0015).float()
-    holes = F.max_pool2d(seeds[None, None], 5, stride=1, padding=2)[0, 0] > 0
+    seeds = (torch.rand(z.shape, generator=generator) < 0.0004).float()
+    holes = F.max_pool2d(seeds[None, None], 3, stride=1, padding=1)[0, 0] > 0
     invalid |= holes
     return torch.where(invalid, torch.zeros_like(measured), measured)
 
