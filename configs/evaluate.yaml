@@ -1,6 +1,7 @@
 # python evaluate.py task=<task> data=<dataset> output_dir=DIR [key=value ...]
 defaults:
   - data: synthetic
+  - poses: gt          # gt | file (poses.path=...) | orb
   - task: inspect
   - _self_
 

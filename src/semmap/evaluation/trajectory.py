@@ -108,6 +108,8 @@ class TrajectoryComparison:
     est_aligned: Tensor  # (M,4,4)
     ref: Tensor  # (M,4,4)
     ate: np.ndarray  # (M,) metres
+    rpe_trans: np.ndarray  # (Q,) metres
+    rpe_rot: np.ndarray  # (Q,) degrees
 
 
 def compare_trajectories(est: Trajectory, ref: Trajectory, align_mode: str = "se3", max_dt: float = 0.01,
@@ -134,7 +136,19 @@ def compare_trajectories(est: Trajectory, ref: Trajectory, align_mode: str = "se
               "estimate_poses": len(est), "reference_poses": len(ref), "align": align_mode,
               "scale": float(s), "max_dt": float(max_dt),
               "alignment": {"R": R.tolist(), "t": t.tolist(), "s": float(s)}}
-    return TrajectoryComparison(report, est.timestamps.numpy()[pairs.est_index], aligned, ref_T, ate)
+    return TrajectoryComparison(report, est.timestamps.numpy()[pairs.est_index], aligned, ref_T, ate, rpe_t, rpe_r)
+
+
+def pooled_report(comparisons: list[TrajectoryComparison]) -> dict:
+    """ATE and RPE statistics over the poses of several separately aligned pieces (scenes, segments)."""
+    ate = np.concatenate([c.ate for c in comparisons])
+    rpe_t = np.concatenate([c.rpe_trans for c in comparisons])
+    rpe_r = np.concatenate([c.rpe_rot for c in comparisons])
+    return {**statistics(ate, "ate"), "ate_sse": float(np.sum(ate ** 2)),
+            "rpe_trans_rmse": float(np.sqrt(np.mean(rpe_t ** 2))), "rpe_trans_mean": float(np.mean(rpe_t)),
+            "rpe_rot_rmse_deg": float(np.sqrt(np.mean(rpe_r ** 2))), "rpe_rot_mean_deg": float(np.mean(rpe_r)),
+            "matched": sum(c.report["matched"] for c in comparisons),
+            "unmatched": sum(c.report["unmatched"] for c in comparisons)}
 
 
 def evaluate_trajectory(est: Trajectory, ref: Trajectory, align_mode: str = "se3", max_dt: float = 0.01,

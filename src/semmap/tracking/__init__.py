@@ -1,0 +1,35 @@
+"""Pose sources: ground truth, trajectory files, and an ORB RGB-D tracking front end with map points.
+
+The interface the map builders use (every source has it):
+
+    source = hydra.utils.instantiate(cfg.poses.source)      # GroundTruthPoses, TrajectoryFilePoses, OrbTracker
+    track = source.run(frames)                              # frames: a dataset or any sequence of RGBDFrame
+    track.T_wc[i]        # (4,4) float64 camera-to-world of frames[i], or None: no pose (never a guessed one)
+    track.has_pose(i)    # bool;  track.valid_indices() -> indices of frames with a pose
+    track.trajectory(scene=None) -> Trajectory of the frames with a pose (one scene, or all)
+    track.info           # counts for the report: frames, with_pose, without_pose, lost, relocalised, segments ...
+    track.segment[i]     # tracking segment of frames[i] (-1 without pose); poses of different segments are
+                         # in different world frames unless anchored (see OrbTracker `anchor`)
+
+    for i, T_wc in source.stream(frames): ...               # the same, frame by frame (T_wc or None)
+
+OrbTracker also fills, after `run`:
+
+    track.keyframes      # frame indices (into `frames`) that became keyframes, increasing
+    track.map_points     # MapPoints (tracking/map.py):
+        .positions_w   (P,3) float64 world positions
+        .descriptors   (P,32) uint8 ORB descriptor (of its most recent keyframe observation)
+        .scene         list of P scene names
+        .obs_point, .obs_frame, .obs_keypoint (O,) int64 and .obs_uv (O,2) float32: observation k says map point
+                       obs_point[k] is keypoint obs_keypoint[k] of keyframe obs_frame[k] (a frame index into
+                       `frames`), seen at pixel obs_uv[k] = (u, v)
+        .observations(p) -> [(frame index, keypoint index, (u, v)), ...] for one point
+        .num_observations (P,) int64
+    track.keyframe_keypoints[frame index] -> (K,2) float32 pixels of all keypoints of that keyframe
+
+Multi-scene datasets are tracked scene by scene (a new scene starts a new map and segment).
+"""
+
+from semmap.tracking.source import PoseSource, PoseTrack
+
+__all__ = ["PoseSource", "PoseTrack"]

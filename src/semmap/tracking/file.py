@@ -1,0 +1,108 @@
+"""poses=file: camera poses from a trajectory file (TUM, 4x4 rows, KITTI, Redwood .log), e.g. ORB-SLAM2's.
+
+Frames are associated to poses by timestamp within `max_dt` (TUM files), or by frame index where the format has
+no timestamps: the index of a frame is round(timestamp * fps), as every loader here stamps frames native
+index / 30 s, so subsampled sequences (every_n) still find their poses. Frames without a pose get None and are
+counted; none is guessed. `align` (sim3 | se3 | none) maps the file's poses onto the frames' ground truth.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from semmap.errors import ConfigError, DataError
+from semmap.formats.trajectory import FORMATS, STAMPED_FORMATS, detect_format, nearest_indices, read_trajectory
+from semmap.geometry.alignment import DegenerateAlignment, apply_similarity, umeyama
+from semmap.tracking.source import PoseSource, PoseTrack
+from semmap.types import Trajectory
+
+log = logging.getLogger(__name__)
+ALIGNMENTS = ("sim3", "se3", "none")
+
+
+class TrajectoryFilePoses(PoseSource):
+    """Poses read from `path` (a '{scene}' in it is replaced by each frame's scene name)."""
+
+    name = "file"
+
+    def __init__(self, path: str | None = None, format: str | None = None, max_dt: float = 0.02,
+                 align: str = "none", fps: float = 30.0):
+        if format is not None and format not in FORMATS:
+            raise ConfigError(f"poses.format must be one of {', '.join(FORMATS)} or null, got {format!r}")
+        if align not in ALIGNMENTS:
+            raise ConfigError(f"poses.align must be one of {', '.join(ALIGNMENTS)}, got {align!r}")
+        if max_dt <= 0 or fps <= 0:
+            raise ConfigError(f"poses.max_dt and poses.fps must be positive, got {max_dt} and {fps}")
+        self.path, self.format, self.max_dt, self.align, self.fps = path, format, float(max_dt), align, float(fps)
+        self._cache: dict[str, tuple[Trajectory, str]] = {}
+        self.alignment: dict[str, dict] = {}
+
+    def file_for(self, scene: str) -> Path:
+        if self.path is None:
+            raise ConfigError("poses.path must be set for poses=file, e.g. poses.path=CameraTrajectory.txt")
+        return Path(str(self.path).replace("{scene}", scene))
+
+    def trajectory_for(self, scene: str) -> tuple[Trajectory, str]:
+        path = self.file_for(scene)
+        key = str(path)
+        if key not in self._cache:
+            fmt = self.format or detect_format(path)
+            self._cache[key] = (read_trajectory(path, fmt, self.fps), fmt)
+        return self._cache[key]
+
+    def lookup(self, scene: str, timestamp: float) -> torch.Tensor | None:
+        """The file's pose for a frame (before alignment), or None."""
+        traj, fmt = self.trajectory_for(scene)
+        if fmt in STAMPED_FORMATS:
+            k = int(nearest_indices(np.array([timestamp]), traj.timestamps.numpy(), self.max_dt)[0])
+        else:
+            index = int(round(timestamp * self.fps))
+            k = index if abs(timestamp * self.fps - index) < 1e-3 and 0 <= index < len(traj) else -1
+        if k < 0:
+            return None
+        T = traj.T_wc[k]
+        return T if bool(torch.isfinite(T).all()) else None
+
+    def _poses(self, frames):
+        if self.align == "none":
+            for frame in frames:
+                yield self.lookup(frame.scene, frame.timestamp)
+            return
+        # alignment needs every pair first: collect (file pose, ground truth) per scene, then yield
+        frames = list(frames)
+        found = [self.lookup(f.scene, f.timestamp) for f in frames]
+        for scene in dict.fromkeys(f.scene for f in frames):
+            idx = [i for i, f in enumerate(frames) if f.scene == scene]
+            pairs = [i for i in idx if found[i] is not None and frames[i].T_wc is not None]
+            if len(pairs) < 3:
+                raise DataError(self.file_for(scene), f"poses.align={self.align} needs at least 3 frames with both "
+                                                      f"a pose in the file and a ground-truth pose, found {len(pairs)}")
+            est = torch.stack([found[i][:3, 3] for i in pairs])
+            ref = torch.stack([frames[i].T_wc[:3, 3].to(torch.float64) for i in pairs])
+            try:
+                R, t, s = umeyama(est, ref, with_scale=self.align == "sim3")
+            except DegenerateAlignment as error:
+                raise DataError(self.file_for(scene), f"cannot align to ground truth: {error}") from None
+            self.alignment[scene] = {"R": R.tolist(), "t": t.tolist(), "s": s, "pairs": len(pairs)}
+            for i in idx:
+                if found[i] is not None:
+                    found[i] = apply_similarity(found[i][None], R, t, s)[0]
+        yield from found
+
+    def _finish(self, track: PoseTrack) -> None:
+        track.info["path"] = str(self.path)
+        track.info["max_dt"] = self.max_dt
+        track.info["align"] = self.align
+        if self.alignment:
+            track.info["alignment"] = self.alignment
+        if track.info["without_pose"]:
+            log.warning("poses=file: %d of %d frame(s) have no pose in %s and are left out",
+                        track.info["without_pose"], track.info["frames"], self.path)
+        if track.info["with_pose"] == 0:
+            raise DataError(self.file_for(track.scenes[0] if track.scenes else ""),
+                            f"no frame found a pose in this file (timestamps within {self.max_dt} s"
+                            f" or frame indices): do the file and the frames belong to the same sequence?")
