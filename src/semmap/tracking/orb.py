@@ -40,6 +40,7 @@ class Keyframe:
     T_wc: np.ndarray
     points: np.ndarray  # map point ids it observes
     uv: np.ndarray  # (K,2) all its keypoints
+    reference: int | None = None  # inliers of the first frame tracked after it: the keyframe test's reference
 
 
 @dataclass
@@ -77,8 +78,8 @@ class OrbTracker(PoseSource):
                  depth_sigma: tuple[float, float] = (0.002, 0.003), search_radius: float = 15.0,
                  refine_radius: float = 4.0, max_hamming: int = 64, ratio: float = 0.9, ransac_threshold: float = 4.0,
                  ransac_iterations: int = 100, min_inliers: int = 30, relocalise_min_inliers: int = 50,
-                 keyframe_ratio: float = 0.75, keyframe_translation: float = 0.1, keyframe_rotation_deg: float = 10.0,
-                 keyframe_max_gap: int = 20, local_keyframes: int = 8, min_init_points: int = 100,
+                 keyframe_ratio: float = 0.9, keyframe_translation: float = 0.05, keyframe_rotation_deg: float = 5.0,
+                 keyframe_max_gap: int = 10, local_keyframes: int = 8, min_init_points: int = 100,
                  cull_min_found_ratio: float = 0.25, cull_min_observations: int = 2, max_lost: int = 5,
                  anchor: str = "gt"):
         if anchor not in ANCHORS:
@@ -166,6 +167,8 @@ class OrbTracker(PoseSource):
             return T_wc
         T_cw, ids, kps, inliers = self._track(feats, K, seg)
         if T_cw is None:
+            log.info("poses=orb: frame %d (%s) not tracked (%s; %d keypoints, FAST threshold %d); relocalising",
+                     index, frame.frame_id, self._why, len(feats), feats.fast_threshold)
             T_cw, ids, kps, inliers = self._relocalise(feats, K, seg)
             if T_cw is not None:
                 self.counts["relocalised"] += 1
@@ -251,16 +254,22 @@ class OrbTracker(PoseSource):
         """Motion-model prediction, projection search, PnP-RANSAC, refinement, tighter search, refinement."""
         none = (None, None, None, None)
         if len(feats) < self.min_inliers or seg.local.size == 0:
+            self._why = "too few keypoints"
             return none
         size = self._frame_size
         tree = cKDTree(feats.uv)
-        T_pred = seg.T_cw_last if seg.T_cw_prev is None else seg.T_cw_last @ invert(seg.T_cw_prev) @ seg.T_cw_last
-        ids, kps, _ = self._search(T_pred, seg.local, feats, tree, K, size, self.search_radius)
-        if ids.size < 2 * self.min_inliers:  # fast motion: search wider
-            ids, kps, _ = self._search(T_pred, seg.local, feats, tree, K, size, 2.5 * self.search_radius)
+        if seg.T_cw_prev is None:  # no velocity yet (second frame, after relocalisation): match descriptors
+            T_pred = seg.T_cw_last
+            ids, kps = self._descriptor_matches(feats, seg.local)
+        else:
+            T_pred = seg.T_cw_last @ invert(seg.T_cw_prev) @ seg.T_cw_last
+            ids, kps, _ = self._search(T_pred, seg.local, feats, tree, K, size, self.search_radius)
+            if ids.size < 2 * self.min_inliers:  # fast motion: search wider
+                ids, kps, _ = self._search(T_pred, seg.local, feats, tree, K, size, 2.5 * self.search_radius)
         T_cw, mask = pnp_ransac(self.store.positions[ids], feats.uv[kps], K, T_pred, self.ransac_threshold,
                                 self.ransac_iterations, min_inliers=self.min_inliers // 2)
         if T_cw is None:
+            self._why = f"PnP-RANSAC failed on {ids.size} matches"
             return none
         T_cw, inl, _ = self._refine(T_cw, ids[mask], kps[mask], feats, K)
         return self._finish_pose(T_cw, feats, tree, K, seg.local)
@@ -268,13 +277,28 @@ class OrbTracker(PoseSource):
     def _finish_pose(self, T_cw, feats, tree, K, local):
         ids, kps, visible = self._search(T_cw, local, feats, tree, K, self._frame_size, self.refine_radius)
         if ids.size < self.min_inliers:
+            self._why = f"{ids.size} matches after the first pose"
             return None, None, None, None
         T_cw, inl, _ = self._refine(T_cw, ids, kps, feats, K)
         if int(inl.sum()) < self.min_inliers:
+            self._why = f"{int(inl.sum())} inliers of {ids.size} matches"
             return None, None, None, None
         self.store.visible[visible] += 1
         self.store.found[ids[inl]] += 1
         return T_cw, ids[inl], kps[inl], inl
+
+    def _descriptor_matches(self, feats: FrameFeatures, candidates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Brute-force Hamming matching of all keypoints to the candidate map points (ratio test 0.75)
+        -> (point ids, keypoint indices)."""
+        if candidates.size < 2 or len(feats) == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        pairs = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(feats.descriptors, self.store.descriptors[candidates], k=2)
+        good = [(m[0].queryIdx, m[0].trainIdx) for m in pairs
+                if len(m) == 2 and m[0].distance <= self.max_hamming and m[0].distance < 0.75 * m[1].distance]
+        if not good:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        good = np.array(good, dtype=np.int64)
+        return candidates[good[:, 1]], good[:, 0]
 
     def _relocalise(self, feats: FrameFeatures, K: np.ndarray, seg: Segment):
         """Descriptor matching of the whole frame to the segment's map points, PnP-RANSAC without a prior."""
@@ -282,14 +306,9 @@ class OrbTracker(PoseSource):
         candidates = np.nonzero(self.store.alive[: self.store.n] & (self.store.segment[: self.store.n] == seg.index))[0]
         if candidates.size < self.relocalise_min_inliers or len(feats) < self.relocalise_min_inliers:
             return none
-        matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
-        pairs = matcher.knnMatch(feats.descriptors, self.store.descriptors[candidates], k=2)
-        good = [(m[0].queryIdx, m[0].trainIdx) for m in pairs
-                if len(m) == 2 and m[0].distance <= self.max_hamming and m[0].distance < 0.75 * m[1].distance]
-        if len(good) < self.relocalise_min_inliers:
+        ids, kps = self._descriptor_matches(feats, candidates)
+        if ids.size < self.relocalise_min_inliers:
             return none
-        kps = np.array([g[0] for g in good])
-        ids = candidates[np.array([g[1] for g in good])]
         T_cw, mask = pnp_ransac(self.store.positions[ids], feats.uv[kps], K, None, self.ransac_threshold,
                                 300, 0.999, self.relocalise_min_inliers)
         if T_cw is None:
@@ -304,8 +323,9 @@ class OrbTracker(PoseSource):
         local = local[self.store.alive[local]]
         tree = cKDTree(feats.uv)
         out = self._finish_pose(T_cw, feats, tree, K, local)
-        if out[0] is not None and out[1].size < self.relocalise_min_inliers:
+        if out[0] is None or out[1].size < self.relocalise_min_inliers:
             return none
+        seg.local = local
         return out
 
     # -- keyframes and map points --------------------------------------------------------------------
@@ -313,7 +333,9 @@ class OrbTracker(PoseSource):
         last = seg.keyframes[-1]
         if seg.since_keyframe >= self.keyframe_max_gap:
             return True
-        if tracked < self.keyframe_ratio * max(last.points.size, 1):
+        if last.reference is None:
+            last.reference = tracked
+        if tracked < self.keyframe_ratio * last.reference:
             return True
         rel = invert(last.T_wc) @ T_wc
         angle = math.acos(max(-1.0, min(1.0, (np.trace(rel[:3, :3]) - 1) / 2)))
