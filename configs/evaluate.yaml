@@ -2,6 +2,7 @@
 defaults:
   - data: synthetic
   - poses: gt          # gt | file (poses.path=...) | orb
+  - crf: default       # dense CRF refinement: crf.backend=fast|pydensecrf crf.iterations=0..5
   - task: inspect
   - _self_
 

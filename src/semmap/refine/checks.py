@@ -1,0 +1,76 @@
+"""Checks on what a dense CRF is given: iterations, kernel parameters, probabilities, the colour image."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from semmap.errors import ConfigError, SemmapError
+
+MAX_ITERATIONS = 5
+SUM_TOLERANCE = 1e-3  # how far a pixel's probabilities may sum from 1
+
+
+def check_iterations(iterations) -> int:
+    """crf.iterations must be a whole number in 0..5."""
+    if isinstance(iterations, bool) or not float(iterations).is_integer() or not 0 <= iterations <= MAX_ITERATIONS:
+        raise ConfigError(f"crf.iterations must be a whole number in 0..{MAX_ITERATIONS}, got {iterations}")
+    return int(iterations)
+
+
+def check_positive(name: str, value) -> float:
+    value = float(value)
+    if not math.isfinite(value) or value <= 0:
+        raise ConfigError(f"crf.{name} must be a positive number, got {value}")
+    return value
+
+
+def check_weight(name: str, value) -> float:
+    value = float(value)
+    if not math.isfinite(value) or value < 0:
+        raise ConfigError(f"crf.{name} (a Potts compatibility weight) must be a number >= 0, got {value}")
+    return value
+
+
+def check_probs(probs) -> Tensor:
+    """Class probabilities (C,H,W), each pixel summing to one -> float32 tensor; SemmapError otherwise."""
+    probs = torch.as_tensor(probs)
+    if probs.ndim != 3 or probs.shape[0] < 2:
+        raise SemmapError(f"CRF input must be class probabilities (C,H,W) with C >= 2, got shape {tuple(probs.shape)}")
+    if not probs.is_floating_point():
+        raise SemmapError(f"CRF input must be floating-point probabilities, got {probs.dtype}")
+    probs = probs.to(torch.float32)
+    finite = torch.isfinite(probs)
+    if not bool(finite.all()):
+        y, x = (~finite).any(0).nonzero()[0].tolist()
+        raise SemmapError(f"CRF input holds NaN or infinite values (first at pixel y={y}, x={x}); "
+                          "the network's logits are not finite")
+    if float(probs.min()) < -SUM_TOLERANCE or float(probs.max()) > 1 + SUM_TOLERANCE:
+        raise SemmapError(f"CRF input is not probabilities: values range {float(probs.min()):.4g}.."
+                          f"{float(probs.max()):.4g}, outside [0,1] (pass softmax(logits), not logits)")
+    error = (probs.sum(0) - 1).abs()
+    worst = float(error.max())
+    if worst > SUM_TOLERANCE:
+        y, x = divmod(int(error.argmax()), probs.shape[2])
+        raise SemmapError(f"CRF input probabilities do not sum to one over the classes (off by {worst:.4g} at "
+                          f"pixel y={y}, x={x}); pass softmax(logits) over the class axis")
+    return probs
+
+
+def check_rgb(rgb, size: tuple[int, int]) -> Tensor:
+    """The colour image (H,W,3) uint8 (numpy or tensor) of the same H,W as the probabilities -> uint8 tensor."""
+    if isinstance(rgb, np.ndarray):
+        rgb = torch.from_numpy(np.ascontiguousarray(rgb))
+    if not isinstance(rgb, Tensor):
+        raise SemmapError(f"CRF image must be an (H,W,3) uint8 array, got {type(rgb).__name__}")
+    if rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise SemmapError(f"CRF image must be (H,W,3) uint8 RGB, got shape {tuple(rgb.shape)}")
+    if rgb.dtype != torch.uint8:
+        raise SemmapError(f"CRF image must be uint8 (0..255), got {rgb.dtype}; convert with (rgb*255).round()")
+    if tuple(rgb.shape[:2]) != tuple(size):
+        raise SemmapError(f"CRF image is {rgb.shape[1]}x{rgb.shape[0]} but the probabilities are "
+                          f"{size[1]}x{size[0]}; upsample the logits to the frame first")
+    return rgb

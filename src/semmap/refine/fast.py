@@ -1,0 +1,101 @@
+"""The fast dense CRF: pydensecrf's mean-field model in PyTorch (CPU or GPU) on a permutohedral lattice."""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import torch
+from torch import Tensor
+
+from semmap.refine.checks import check_iterations, check_positive, check_probs, check_rgb, check_weight
+from semmap.refine.kernels import DenseKernel, Messages, bilateral_features, dense_kernel, spatial_features
+
+UNARY_CLIP = 1e-5  # probabilities are clipped here before -log, as pydensecrf.utils.unary_from_softmax
+_SAFE_EXP = 60.0  # below this largest energy, exp(E - max E) is safe for every pixel (see normalise_exp)
+
+
+def normalise_exp(energy: Tensor) -> Tensor:
+    """Softmax over classes of energy (N,C), in place: exp(E - s) / sum exp(E - s).
+
+    s is the global maximum when that is safe: each pixel's best energy is >= log(1/C) (its unary part, the
+    log of probabilities summing to one, has a term >= log(1/C); messages are >= 0), so no pixel underflows
+    while max E <= 60. Otherwise the per-pixel maximum, as pydensecrf's expAndNormalize does.
+    """
+    top = float(energy.max())
+    if top <= _SAFE_EXP:
+        energy.sub_(max(top, 0.0)).exp_()
+    else:
+        energy.sub_(energy.amax(1, keepdim=True)).exp_()
+    total = energy @ torch.ones(energy.shape[1], 1, dtype=energy.dtype, device=energy.device)
+    return energy.div_(total)
+
+
+def mean_field(log_probs: Tensor, kernels: list[tuple[DenseKernel, float]], iterations: int) -> Tensor:
+    """Q = softmax(-U), then I times Q = softmax(-U + sum_k w_k K~_k Q), with -U = log_probs (N,C) -> Q (N,C).
+
+    This is pydensecrf's DenseCRF::inference with Potts compatibilities: kernel k's message is w_k K~_k Q
+    (its filter includes the pixel itself), and each iteration updates all pixels at once.
+    """
+    q = normalise_exp(log_probs.clone())
+    if not kernels:
+        return q
+    messages = Messages(kernels)
+    for _ in range(iterations):
+        q = normalise_exp(messages(q).add_(log_probs))
+    return q
+
+
+class FastDenseCRF:
+    """Callable refine(probs (C,H,W), rgb (H,W,3) uint8) -> refined probs (C,H,W) float32, same device as probs.
+
+    Gaussian kernel exp(-|p_i-p_j|^2 / 2 gaussian_sxy^2) and bilateral kernel exp(-|p_i-p_j|^2 / 2 bilateral_sxy^2
+    - |I_i-I_j|^2 / 2 bilateral_srgb^2), Potts weights *_compat. iterations = 0 returns probs unchanged.
+    device: where the work runs ('cpu', 'cuda', 'cuda:1', or 'auto' = cuda when available).
+    The spatial kernel depends only on the image size, so it is built once per size and kept.
+    """
+
+    def __init__(self, iterations: int = 5, gaussian_sxy: float = 3.0, gaussian_compat: float = 3.0,
+                 bilateral_sxy: float = 80.0, bilateral_srgb: float = 13.0, bilateral_compat: float = 10.0,
+                 device: str = "cpu"):
+        self.iterations = check_iterations(iterations)
+        self.gaussian_sxy = check_positive("gaussian_sxy", gaussian_sxy)
+        self.gaussian_compat = check_weight("gaussian_compat", gaussian_compat)
+        self.bilateral_sxy = check_positive("bilateral_sxy", bilateral_sxy)
+        self.bilateral_srgb = check_positive("bilateral_srgb", bilateral_srgb)
+        self.bilateral_compat = check_weight("bilateral_compat", bilateral_compat)
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        self.device = torch.device(device)
+        self._spatial: OrderedDict[tuple, DenseKernel] = OrderedDict()
+
+    def __repr__(self) -> str:
+        return (f"FastDenseCRF(iterations={self.iterations}, gaussian_sxy={self.gaussian_sxy}, "
+                f"gaussian_compat={self.gaussian_compat}, bilateral_sxy={self.bilateral_sxy}, "
+                f"bilateral_srgb={self.bilateral_srgb}, bilateral_compat={self.bilateral_compat}, "
+                f"device='{self.device}')")
+
+    def spatial_kernel(self, height: int, width: int) -> DenseKernel:
+        """The Gaussian kernel of an image size (built on first use, the last 4 sizes kept)."""
+        key = (height, width)
+        if key not in self._spatial:
+            self._spatial[key] = dense_kernel(spatial_features(height, width, self.gaussian_sxy, self.device))
+            while len(self._spatial) > 4:
+                self._spatial.popitem(last=False)
+        self._spatial.move_to_end(key)
+        return self._spatial[key]
+
+    def __call__(self, probs: Tensor, rgb) -> Tensor:
+        probs = check_probs(probs)
+        C, H, W = probs.shape
+        rgb = check_rgb(rgb, (H, W))
+        if self.iterations == 0:
+            return probs
+        kernels = []
+        if self.gaussian_compat > 0:
+            kernels.append((self.spatial_kernel(H, W), self.gaussian_compat))
+        if self.bilateral_compat > 0:
+            features = bilateral_features(rgb.to(self.device), self.bilateral_sxy, self.bilateral_srgb)
+            kernels.append((dense_kernel(features), self.bilateral_compat))
+        log_probs = probs.to(self.device).reshape(C, -1).t().contiguous().clamp_(UNARY_CLIP, 1.0).log_()
+        q = mean_field(log_probs, kernels, self.iterations)
+        return q.t().reshape(C, H, W).to(probs.device)

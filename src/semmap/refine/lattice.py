@@ -1,0 +1,180 @@
+"""Permutohedral lattice (Adams et al. 2010) built exactly as pydensecrf builds it: a fast approximate Gaussian.
+
+The filter of N points with features f (N,d) (already divided by the kernel widths) is
+    out_i = alpha * sum_r w_ir * blur(splat(v))[o_ir],   splat(v)[p] = sum_{(i,r): o_ir = p} w_ir v_i,
+with o_ir the d+1 lattice points of the simplex around point i, w_ir its barycentric weights, blur the
+[0.5, 1, 0.5] stencil along each of the d+1 lattice axes in turn and alpha = 1 / (1 + 2^-d). Like pydensecrf it
+approximates sum_j exp(-|f_i - f_j|^2 / 2) v_j, the point itself included.
+
+Lattice points are named by one int64 code of their d integer coordinates (mixed radix), so finding them is a
+sort-free unique over codes and their neighbours are code +- constants.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+_MAX_CODE = 2**62
+
+
+@dataclass(frozen=True)
+class Lattice:
+    """The lattice of N points with d features and M lattice points; index 0 is an empty point (value 0).
+
+    offsets (N,d+1) long in 1..M, weights (N,d+1) float: simplex vertices and barycentric weights per point.
+    neighbours (d+1,2,M+1) long in 0..M: the two neighbours of each lattice point along each axis (0 = none).
+    splat_order (N*(d+1),) long: the entries of offsets.flatten() grouped by lattice point; splat_points the
+    point (0..N-1) of each; splat_bags (M+1,) long: where each lattice point's group starts.
+    """
+
+    offsets: Tensor
+    weights: Tensor
+    neighbours: Tensor
+    splat_order: Tensor
+    splat_points: Tensor
+    splat_bags: Tensor
+
+    @property
+    def dim(self) -> int:
+        return self.offsets.shape[1] - 1
+
+    @property
+    def num_points(self) -> int:
+        return self.neighbours.shape[2] - 1
+
+    @property
+    def alpha(self) -> float:
+        """The lattice's constant output scale, 1 / (1 + 2^-d)."""
+        return 1.0 / (1.0 + 2.0 ** (-self.dim))
+
+
+def _unique(codes: Tensor) -> tuple[Tensor, Tensor]:
+    """Sorted unique codes (U,) and the inverse (K,); runs of equal neighbours are collapsed first (cheap)."""
+    start = torch.ones_like(codes, dtype=torch.bool)
+    start[1:] = codes[1:] != codes[:-1]
+    runs = codes[start]
+    found, run_inverse = torch.unique(runs, sorted=False, return_inverse=True)
+    ordered, order = found.sort()
+    rank = torch.empty_like(order)
+    rank[order] = torch.arange(order.numel(), device=codes.device)
+    return ordered, rank[run_inverse][start.cumsum(0) - 1]
+
+
+def simplices(features: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Features (N,d) -> the enclosing simplex of each point, channels first: rem0 (d+1,N) float (its 0-coloured
+    vertex, multiples of d+1), rank (d+1,N) float (the order of the coordinates), barycentric weights (d+1,N)."""
+    N, d = features.shape
+    dev = features.device
+    inv_std_dev = math.sqrt(2.0 / 3.0) * (d + 1)
+    f = features.to(torch.float32).t()
+    elevated = torch.empty(d + 1, N, device=dev)
+    sm = torch.zeros(N, device=dev)
+    for j in range(d, 0, -1):  # elevated[j] = sum_{m>=j} cf[m] - j*cf[j-1], elevated[0] = sum_m cf[m]
+        cf = f[j - 1] * (inv_std_dev / math.sqrt((j + 1) * j))
+        elevated[j] = sm - j * cf
+        sm += cf
+    elevated[0] = sm
+    down = 1.0 / (d + 1)
+    v = torch.round(elevated * down)  # the closest 0-coloured lattice point (half to even, as pydensecrf's SSE)
+    rem0 = v * (d + 1)
+    diff = elevated - rem0
+    # rank[i] = #{j > i: diff_j > diff_i} + #{j < i: diff_j >= diff_i}  (pydensecrf's order for ties)
+    rank = torch.zeros(d + 1, N, device=dev)
+    for a in range(d):
+        for b in range(a + 1, d + 1):
+            c = (diff[a] < diff[b]).to(torch.float32)
+            rank[a] += c
+            rank[b] += 1.0 - c
+    rank += v.sum(0)
+    shift = ((rank < 0).to(torch.float32) - (rank >= d + 1).to(torch.float32)) * (d + 1)
+    rank += shift
+    rem0 += shift
+    bv = (elevated - rem0) * down
+    bary = torch.zeros(d + 2, N, device=dev)
+    index = (d - rank).long()
+    bary.scatter_add_(0, index, bv)
+    bary.scatter_add_(0, index + 1, -bv)
+    bary[0] += 1.0 + bary[d + 1]
+    return rem0, rank, bary[: d + 1]
+
+
+def build_lattice(features: Tensor) -> Lattice:
+    """Embed points with features (N,d) float32 (divided by the kernel widths) in the permutohedral lattice."""
+    N, d = features.shape
+    dev = features.device
+    rem0, rank, weights = simplices(features)
+    # codes: coordinate i of a lattice point contributes (k_i - lo_i) * stride_i; vertices stay within 2d of
+    # rem0 and so do their blur neighbours, so the bounds below hold them all
+    corner = rem0[:d].long()
+    lo = corner.amin(1) - 2 * d - 1
+    span = corner.amax(1) - lo + 2 * d + 2
+    strides = [1] * d
+    for i in range(d - 2, -1, -1):
+        strides[i] = strides[i + 1] * int(span[i + 1])
+    if strides[0] * int(span[0]) * (d + 1) ** d >= _MAX_CODE:
+        raise ValueError("the lattice is too large to index in 64 bits; the kernel widths (sxy, srgb) are too small")
+    stride = torch.tensor(strides, dtype=torch.int64, device=dev)
+    base = ((corner - lo[:, None]) * stride[:, None]).sum(0)  # (N,) code of each point's 0-coloured vertex
+    irank = rank.long()
+    rank_code = (irank[:d] * torch.tensor([(d + 1) ** i for i in range(d)], device=dev)[:, None]).sum(0)
+    s_codes, s_inverse = _unique(base * (d + 1) ** d + rank_code)  # one code per distinct simplex
+    S = s_codes.shape[0]
+    rep = torch.empty(S, dtype=torch.int64, device=dev).scatter_(0, s_inverse, torch.arange(N, device=dev))
+    s_base, s_rank = base[rep], irank[:d, rep]  # (S,), (d,S)
+    # vertex r: k_i = rem0_i + canonical[r, rank_i], canonical[r, k] = r - (d+1) [k > d - r]
+    total = int(stride.sum())
+    vertex = torch.empty(S, d + 1, dtype=torch.int64, device=dev)
+    for r in range(d + 1):
+        wrapped = ((s_rank > d - r).long() * stride[:, None]).sum(0)
+        vertex[:, r] = s_base + r * total - (d + 1) * wrapped
+    codes, v_inverse = _unique(vertex.reshape(-1))
+    M = codes.shape[0]
+    offsets = (v_inverse.view(S, d + 1)[s_inverse] + 1).contiguous()  # (N,d+1), 1-based
+    neighbours = torch.zeros(d + 1, 2, M + 1, dtype=torch.int64, device=dev)
+    for axis in range(d + 1):
+        step = total - ((d + 1) * strides[axis] if axis < d else 0)
+        for side, code in enumerate((codes - step, codes + step)):
+            pos = torch.searchsorted(codes, code).clamp_(max=M - 1)
+            neighbours[axis, side, 1:] = torch.where(codes[pos] == code, pos + 1, 0)
+    flat = offsets.reshape(-1)
+    order = torch.sort(flat.to(torch.int32), stable=True).indices.long()
+    bags = torch.zeros(M + 1, dtype=torch.int64, device=dev)
+    bags[1:] = torch.bincount(flat, minlength=M + 1)[:-1].cumsum(0)
+    return Lattice(offsets, weights.t().contiguous(), neighbours, order,
+                   torch.div(order, d + 1, rounding_mode="floor"), bags)
+
+
+def splat(lattice: Lattice, values: Tensor, weights: Tensor | None = None) -> Tensor:
+    """values (N,C) -> lattice values (M+1,C), row 0 zero. weights: per-entry weights in splat order, default the
+    barycentric ones (pass lattice.weights.reshape(-1)[lattice.splat_order] * per-point scales to fold those in)."""
+    if weights is None:
+        weights = lattice.weights.reshape(-1)[lattice.splat_order]
+    return F.embedding_bag(lattice.splat_points, values, lattice.splat_bags, mode="sum", per_sample_weights=weights)
+
+
+def blur(lattice: Lattice, values: Tensor) -> Tensor:
+    """[0.5, 1, 0.5] along each lattice axis in turn. values (M+1,C), row 0 the empty point (stays 0)."""
+    for axis in range(lattice.dim + 1):
+        n1, n2 = lattice.neighbours[axis]
+        side = values.index_select(0, n1)
+        side += values.index_select(0, n2)
+        values = torch.add(values, side, alpha=0.5)
+    return values
+
+
+def slice_(lattice: Lattice, values: Tensor, scale: Tensor | None = None) -> Tensor:
+    """Lattice values (M+1,C) -> alpha * scale (N,) * interpolated values at the points (N,C)."""
+    weights = lattice.weights * lattice.alpha
+    if scale is not None:
+        weights = weights * scale[:, None]
+    return F.embedding_bag(lattice.offsets, values, mode="sum", per_sample_weights=weights)
+
+
+def gaussian_filter(lattice: Lattice, values: Tensor) -> Tensor:
+    """The lattice's approximation of sum_j exp(-|f_i - f_j|^2 / 2) v_j, self included. values (N,C) -> (N,C)."""
+    return slice_(lattice, blur(lattice, splat(lattice, values)))
