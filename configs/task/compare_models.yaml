@@ -1,0 +1,12 @@
+# @package _global_
+# python evaluate.py task=compare_models ckpt_paths=[a.ckpt,b.ckpt,...] data=<dataset> output_dir=DIR
+# The PSPNet paper's table for our models: pixel accuracy, mIoU, ms per image on this machine, size in MB.
+ckpt_paths: []
+task:
+  name: compare_models
+  run:
+    _target_: semmap.tasks.compare_models.run
+    _partial_: true
+  names: null        # a display name per checkpoint; null = architecture and width
+  split: test        # the first checkpoint's train | val | test scenes, or null = every frame
+  threads: null

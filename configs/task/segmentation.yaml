@@ -1,0 +1,14 @@
+# @package _global_
+# python evaluate.py task=segmentation ckpt_path=CKPT data=<dataset> output_dir=DIR
+# Writes report.json (overall_acc, mean_class_acc, miou, class_acc / class_iou by class name, frames,
+# ms_per_frame, params, model_mb), report.md, report.html and examples.png.
+ckpt_path: null
+task:
+  name: segmentation
+  run:
+    _target_: semmap.tasks.segmentation.run
+    _partial_: true
+  split: null        # train | val | test: that split of the checkpoint's training scenes; null = every frame
+  examples: 4        # frames shown in examples.png
+  threads: null      # torch threads for inference; null = torch's default
+  refine: null       # optional _target_ building refine(probs (21,H,W), rgb uint8 (H,W,3)) -> probs (e.g. a CRF)

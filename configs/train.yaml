@@ -1,0 +1,80 @@
+# python train.py [experiment=mobilenet_rgbd_w05] [data=...] [key=value ...] output_dir=DIR
+# Trains a segmenter with Lightning; writes DIR/checkpoints/{last,best-*}.ckpt, DIR/tensorboard/, DIR/report.json.
+# Resume exactly (same step, optimizer and scheduler state): ckpt_path=DIR/checkpoints/last.ckpt
+defaults:
+  - _self_
+  - data: synthetic
+  - model: mobilenet_rgbd_w05
+  - optimizer: adam
+  - scheduler: poly
+  - trainer: cpu
+  - logger: tensorboard
+  - experiment: null
+  - hparams_search: null
+
+num_classes: 21          # 20 ScanNet classes + unlabelled (0); the one definition, interpolated below
+output_dir: outputs/train/${now:%Y-%m-%d}/${now:%H-%M-%S}
+seed: 0
+ckpt_path: null          # a last.ckpt to resume from
+
+task:
+  name: train
+  run:
+    _target_: semmap.tasks.train.run
+    _partial_: true
+  test: true             # evaluate the best checkpoint on the test split at the end
+
+datamodule:
+  _target_: semmap.data.datamodule.RGBDDataModule
+  dataset: ${data.dataset}
+  max_depth: ${data.max_depth}
+  splits: null           # {train: [...], val: [...], test: [...]} scene names or split files
+  val_fraction: 0.2
+  test_fraction: 0.2
+  batch_size: 8
+  eval_batch_size: 1
+  num_workers: 1
+  crop_size: [224, 224]
+  scale_area: [0.25, 1.0]  # random rescale by area, then a random crop (the paper's augmentation)
+  flip: true
+  train_samples_per_epoch: null
+
+module:
+  _target_: semmap.lit.segmentation.SegmentationModule
+  num_classes: ${num_classes}
+  max_depth: ${data.max_depth}
+  image_size: ${data.image_size}
+  aux_weight: 0.4        # weight of the auxiliary head's loss (models with aux: true)
+  scheduler_interval: step
+  class_weighting: true  # per-class loss inversely proportional to class frequency in the training split
+  log_images: 4          # validation frames shown as TensorBoard panels
+
+callbacks:
+  checkpoint:            # best by validation mean per-class accuracy (the paper's criterion)
+    _target_: lightning.pytorch.callbacks.ModelCheckpoint
+    dirpath: ${output_dir}/checkpoints   # the train task points every checkpoint callback at the run folder
+    filename: best-step{step}
+    auto_insert_metric_name: false
+    monitor: val/mean_class_acc
+    mode: max
+    save_top_k: 1
+  last:                  # last.ckpt, rewritten every trainer.val_check_interval steps: resume with ckpt_path=
+    _target_: lightning.pytorch.callbacks.ModelCheckpoint
+    dirpath: ${output_dir}/checkpoints
+    filename: last
+    monitor: null
+    save_top_k: 1
+    every_n_train_steps: ${trainer.val_check_interval}
+    enable_version_counter: false
+  lr_monitor:
+    _target_: lightning.pytorch.callbacks.LearningRateMonitor
+    logging_interval: step
+
+hydra:
+  run:
+    dir: ${output_dir}
+  sweep:
+    dir: ${output_dir}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

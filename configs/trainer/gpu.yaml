@@ -1,0 +1,4 @@
+defaults:
+  - cpu
+accelerator: gpu
+precision: 16-mixed

@@ -1,0 +1,1 @@
+"""ONNX export of a network and its parity check against onnxruntime."""

@@ -1,0 +1,1 @@
+"""LightningModules: training logic (loss, metrics, optimisers, logging) around plain networks."""

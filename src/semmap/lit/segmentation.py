@@ -1,0 +1,151 @@
+"""LightningModule for segmentation: weighted cross-entropy, confusion-matrix metrics, TensorBoard panels."""
+
+from __future__ import annotations
+
+import logging
+from typing import Callable
+
+import lightning as L
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+from torchmetrics.classification import MulticlassConfusionMatrix
+
+from semmap.classes import CLASS_NAMES, NUM_CLASSES, UNLABELLED
+from semmap.errors import ConfigError
+from semmap.evaluation.segmentation import metrics_from_confusion
+from semmap.lit.losses import inverse_frequency_weights, weighted_cross_entropy
+from semmap.lit.panels import panel_row, stack_rows
+from semmap.models.checkpoint import META_KEY, segmenter_meta
+from semmap.models.inference import predict_logits
+
+log = logging.getLogger(__name__)
+
+
+class SegmentationModule(L.LightningModule):
+    """Trains a ready `net` (a semmap Segmenter) on {'rgbd', 'label'} batches.
+
+    optimizer: callable(params) -> Optimizer (Hydra `_partial_`); scheduler: callable(optimizer) -> LR scheduler
+    or None, stepped every `scheduler_interval`. Class weights come from the datamodule's training split.
+    Validation and test run at full frame size through predict_logits and log overall_acc, mean_class_acc,
+    miou and the per-class values; checkpoints carry the metadata that load_segmenter needs.
+    """
+
+    def __init__(self, net: nn.Module, optimizer: Callable, scheduler: Callable | None = None, *,
+                 num_classes: int = NUM_CLASSES, max_depth: float = 10.0, image_size=None, aux_weight: float = 0.4,
+                 scheduler_interval: str = "step", class_weighting: bool = True, log_images: int = 4):
+        super().__init__()
+        if num_classes != NUM_CLASSES:
+            raise ConfigError(f"num_classes must be {NUM_CLASSES} (the 20 ScanNet classes + unlabelled), got {num_classes}")
+        if getattr(net, "num_classes", num_classes) != num_classes:
+            raise ConfigError(f"the model predicts {net.num_classes} classes but num_classes is {num_classes}")
+        image_size = None if image_size is None else [int(v) for v in image_size]
+        self.save_hyperparameters({"num_classes": int(num_classes), "max_depth": float(max_depth),
+                                   "image_size": image_size, "aux_weight": float(aux_weight),
+                                   "scheduler_interval": str(scheduler_interval),
+                                   "class_weighting": bool(class_weighting), "log_images": int(log_images)})
+        self.net = net
+        self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
+        self.register_buffer("class_weights", torch.ones(num_classes))
+        self.val_confusion = MulticlassConfusionMatrix(num_classes, ignore_index=UNLABELLED)
+        self.test_confusion = MulticlassConfusionMatrix(num_classes, ignore_index=UNLABELLED)
+        self.train_losses: list[float] = []
+        self.last_metrics: dict[str, dict] = {}
+        self._panels: list = []
+
+    # -- setup ---------------------------------------------------------------------------------
+    def setup(self, stage: str) -> None:
+        datamodule = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
+        if stage == "fit" and self.hparams.class_weighting and datamodule is not None:
+            weights = inverse_frequency_weights(datamodule.class_frequencies())
+            self.class_weights.copy_(weights.to(self.class_weights.device))
+            log.info("class weights: %s", {CLASS_NAMES[i]: round(float(w), 3)
+                                           for i, w in enumerate(weights) if w > 0})
+
+    # -- training ------------------------------------------------------------------------------
+    def _loss(self, logits: Tensor, label: Tensor) -> Tensor:
+        logits = F.interpolate(logits, size=label.shape[-2:], mode="bilinear", align_corners=False)
+        return weighted_cross_entropy(logits, label, self.class_weights)
+
+    def training_step(self, batch: dict, batch_idx: int) -> Tensor:
+        outputs = self.net.forward_train(batch["rgbd"])
+        loss = main = self._loss(outputs["out"], batch["label"])
+        if "aux" in outputs and self.hparams.aux_weight > 0:
+            aux = self._loss(outputs["aux"], batch["label"])
+            loss = main + self.hparams.aux_weight * aux
+            self.log("train/loss_aux", aux, on_step=True, on_epoch=False)
+        self.log("train/loss", loss, on_step=True, on_epoch=False, prog_bar=True)
+        self.log("train/loss_main", main, on_step=True, on_epoch=False)
+        self.train_losses.append(float(loss.detach()))
+        return loss
+
+    # -- validation and test -------------------------------------------------------------------
+    def _eval_step(self, batch: dict, batch_idx: int, confusion: MulticlassConfusionMatrix, prefix: str) -> None:
+        logits = predict_logits(self.net, batch["rgbd"])
+        label = batch["label"]
+        pred = logits[:, 1:].argmax(dim=1) + 1
+        confusion.update(pred, label)
+        self.log(f"{prefix}/loss", weighted_cross_entropy(logits, label, self.class_weights),
+                 on_step=False, on_epoch=True, sync_dist=True, batch_size=label.shape[0])
+        if batch_idx < self.hparams.log_images and self.trainer.is_global_zero and "rgb" in batch:
+            self._panels.append(panel_row(batch["rgb"][0], batch["depth"][0], label[0], pred[0],
+                                          self.hparams.max_depth, stride=max(1, label.shape[-1] // 320)))
+
+    def _eval_epoch_end(self, confusion: MulticlassConfusionMatrix, prefix: str) -> None:
+        cm = confusion.compute().cpu()
+        confusion.reset()
+        metrics = metrics_from_confusion(cm)
+        for key in ("overall_acc", "mean_class_acc", "miou"):
+            self.log(f"{prefix}/{key}", metrics[key], prog_bar=key == "mean_class_acc")
+        for i in range(1, NUM_CLASSES):
+            for key, values in (("acc", metrics["class_acc"]), ("iou", metrics["class_iou"])):
+                if not torch.isnan(values[i]):
+                    self.log(f"{prefix}/{key}/{CLASS_NAMES[i]}", float(values[i]))
+        self.last_metrics[prefix] = {"confusion": cm, **metrics}
+        if self._panels and self.trainer.is_global_zero:
+            writer = getattr(self.logger, "experiment", None)
+            if hasattr(writer, "add_image"):
+                writer.add_image(f"{prefix}/rgb_depth_truth_prediction", stack_rows(self._panels),
+                                 self.global_step, dataformats="HWC")
+        self._panels = []
+
+    def validation_step(self, batch: dict, batch_idx: int) -> None:
+        self._eval_step(batch, batch_idx, self.val_confusion, "val")
+
+    def on_validation_epoch_end(self) -> None:
+        self._eval_epoch_end(self.val_confusion, "val")
+
+    def test_step(self, batch: dict, batch_idx: int) -> None:
+        self._eval_step(batch, batch_idx, self.test_confusion, "test")
+
+    def on_test_epoch_end(self) -> None:
+        self._eval_epoch_end(self.test_confusion, "test")
+
+    # -- optimisation --------------------------------------------------------------------------
+    def configure_optimizers(self):
+        optimizer = self.optimizer_factory(params=self.parameters())
+        if self.scheduler_factory is None:
+            return optimizer
+        scheduler = self.scheduler_factory(optimizer=optimizer)
+        return {"optimizer": optimizer,
+                "lr_scheduler": {"scheduler": scheduler, "interval": self.hparams.scheduler_interval}}
+
+    # -- checkpoints ---------------------------------------------------------------------------
+    def checkpoint_meta(self) -> dict:
+        extra = {}
+        datamodule = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
+        if datamodule is not None and hasattr(datamodule, "splits"):
+            extra["splits"] = {k: list(v) for k, v in datamodule.splits.items()}
+            extra["dataset"] = getattr(datamodule.dataset, "name", None)
+        return segmenter_meta(self.net, max_depth=self.hparams.max_depth, image_size=self.hparams.image_size,
+                              prefix="net.", **extra)
+
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        checkpoint[META_KEY] = self.checkpoint_meta()
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        meta = checkpoint.get(META_KEY) or {}
+        spec = getattr(self.net, "spec", {})
+        if meta and (meta.get("builder") != spec.get("builder") or meta.get("kwargs") != spec.get("kwargs")):
+            raise ConfigError(f"the checkpoint holds {meta.get('arch')} {meta.get('kwargs')}, but the config builds "
+                              f"{spec.get('builder', '?').rsplit('.', 1)[-1]} {spec.get('kwargs')}")

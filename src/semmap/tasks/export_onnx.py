@@ -1,0 +1,79 @@
+"""task=export_onnx: checkpoint -> DIR/model.onnx, checked against PyTorch with onnxruntime -> DIR/report.json."""
+
+from __future__ import annotations
+
+import logging
+import sys
+from pathlib import Path
+
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig
+
+from semmap.data.transforms import normalize_rgbd
+from semmap.errors import ConfigError, DataError
+from semmap.export.onnx import compare, dynamic_dims, export_onnx, ort_session
+from semmap.models.checkpoint import load_segmenter
+from semmap.models.inference import Predictor, check_input
+from semmap.utils.io import write_json_atomic
+
+log = logging.getLogger(__name__)
+
+
+def random_inputs(shapes, channels: int = 4, seed: int = 0) -> list[torch.Tensor]:
+    """Fresh uniform [-1,1] inputs of the given [B,H,W] shapes."""
+    g = torch.Generator().manual_seed(seed)
+    return [torch.rand(int(b), channels, int(h), int(w), generator=g) * 2 - 1 for b, h, w in shapes]
+
+
+def frame_inputs(dataset, count: int, max_depth: float) -> tuple[list[torch.Tensor], list[str]]:
+    """`count` evenly spaced real frames, normalised as the network saw them in training."""
+    n = len(dataset)
+    if n == 0:
+        raise ConfigError("the dataset holds no frames to check the export on")
+    indices = sorted({round(i * (n - 1) / max(count - 1, 1)) for i in range(min(count, n))})
+    inputs, names = [], []
+    for i in indices:
+        frame = dataset[i]
+        if not bool(torch.isfinite(frame.depth).all()):
+            raise DataError(str(dataset.records[i].files.get("depth", i)), "depth holds non-finite values")
+        inputs.append(normalize_rgbd(frame.rgb, frame.depth, max_depth)[None])
+        names.append(f"{frame.scene}/{frame.frame_id}")
+    return inputs, names
+
+
+def run(cfg: DictConfig, output_dir: Path) -> dict:
+    if not cfg.get("ckpt_path"):
+        raise ConfigError("ckpt_path must be set: python evaluate.py task=export_onnx ckpt_path=CKPT output_dir=DIR")
+    net, meta = load_segmenter(cfg.ckpt_path)
+    predictor = Predictor(net).eval()
+    h, w = (int(v) for v in cfg.task.trace_size)
+    path = export_onnx(predictor, output_dir / "model.onnx", torch.zeros(1, 4, h, w), opset=int(cfg.task.opset))
+    session = ort_session(path, threads=int(cfg.task.threads))
+    torch.set_num_threads(int(cfg.task.threads))
+
+    checks = {"random": compare(predictor, session, random_inputs(cfg.task.random_shapes, seed=int(cfg.seed or 0)))}
+    if int(cfg.task.frames) > 0:
+        inputs, names = frame_inputs(instantiate(cfg.data.dataset), int(cfg.task.frames), meta["max_depth"])
+        for x in inputs:
+            check_input(net, x)
+        checks["frames"] = compare(predictor, session, inputs)
+        checks["frames"]["frames"] = names
+    worst = max(c["max_abs_diff"] for c in checks.values())
+    agreement = min(c["argmax_agreement"] for c in checks.values())
+    passed = worst < float(cfg.task.max_abs_diff) and agreement >= float(cfg.task.min_argmax_agreement)
+    report = {"onnx": str(path), "checkpoint": str(cfg.ckpt_path), "arch": meta["arch"],
+              "onnx_max_abs_diff": worst, "onnx_argmax_agreement": agreement, "passed": passed,
+              "thresholds": {"max_abs_diff": float(cfg.task.max_abs_diff),
+                             "min_argmax_agreement": float(cfg.task.min_argmax_agreement)},
+              "dims": dynamic_dims(path), "opset": int(cfg.task.opset), "file_mb": path.stat().st_size / 2 ** 20,
+              "data": cfg.data.name, **checks}
+    write_json_atomic(output_dir / "report.json", report)
+    print(f"{path}: max |logit diff| {worst:.2e}, argmax agreement {100 * agreement:.3f}% "
+          f"({'passed' if passed else 'FAILED'}: < {cfg.task.max_abs_diff:g}, >= "
+          f"{100 * float(cfg.task.min_argmax_agreement):g}%)")
+    if not passed:
+        print(f"error: ONNX output differs from PyTorch beyond the thresholds; see {output_dir / 'report.json'}",
+              file=sys.stderr)
+        sys.exit(1)
+    return report

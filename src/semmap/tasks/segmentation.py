@@ -1,0 +1,216 @@
+"""task=segmentation: a trained segmenter on labelled frames -> report.json, report.md, report.html, examples.png.
+
+The frame loop `evaluate_frames` is the seam for refinement: given `refine(probs (21,H,W), rgb uint8 (H,W,3))
+-> probs`, it scores the network's upsampled output and the refined output side by side.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig
+from torch import Tensor, nn
+from tqdm import tqdm
+
+from semmap.classes import CLASS_NAMES, NUM_CLASSES
+from semmap.data.base import RGBDDataset
+from semmap.data.transforms import normalize_rgbd
+from semmap.errors import ConfigError, DataError
+from semmap.evaluation.overlays import segmentation_examples, to_uint8
+from semmap.evaluation.report import html_figure, html_page, html_paragraph, html_table, markdown_table, num, pct
+from semmap.evaluation.segmentation import confusion_matrix, summary_block
+from semmap.models.checkpoint import load_segmenter
+from semmap.models.inference import predict_logits
+from semmap.utils.io import write_json_atomic, write_text_atomic
+
+log = logging.getLogger(__name__)
+
+Refine = Callable[[Tensor, "object"], Tensor]  # (probs (21,H,W), rgb uint8 (H,W,3)) -> probs (21,H,W)
+
+
+@dataclass
+class FrameEvaluation:
+    """What evaluate_frames measured. confusion: the network's (upsampled) labels; refined: after `refine`."""
+
+    confusion: Tensor
+    refined: Tensor | None = None
+    frames: int = 0
+    ms_net: list[float] = field(default_factory=list)
+    ms_refine: list[float] = field(default_factory=list)
+    examples: list[dict] = field(default_factory=list)
+
+    @property
+    def ms_per_frame(self) -> float | None:
+        """Mean network time per frame (the first frame, a warm-up, is left out when there are others)."""
+        times = self.ms_net[1:] or self.ms_net
+        return sum(times) / len(times) if times else None
+
+    @property
+    def refine_ms_per_frame(self) -> float | None:
+        return sum(self.ms_refine) / len(self.ms_refine) if self.ms_refine else None
+
+
+def frame_source(dataset: RGBDDataset, index: int) -> str:
+    """The file a frame came from (its depth image where known), for error messages."""
+    record = dataset.records[index] if hasattr(dataset, "records") else None
+    if record is not None and record.files:
+        return str(record.files.get("depth") or next(iter(record.files.values())))
+    return f"frame {index}"
+
+
+def labels_from_probs(probs: Tensor) -> Tensor:
+    """(21,H,W) -> (H,W) class ids 1..20 (class 0 is never predicted)."""
+    return probs[1:].argmax(dim=0) + 1
+
+
+def evaluate_frames(net: nn.Module, dataset: RGBDDataset, *, max_depth: float, refine: Refine | None = None,
+                    device: str | torch.device = "cpu", examples: int = 0, progress: bool = True) -> FrameEvaluation:
+    """Run the network on every labelled frame; accumulate confusion matrices before and after `refine`.
+
+    For each frame: rgbd = normalize_rgbd(rgb, depth, max_depth); logits = predict_logits (bilinear to the
+    frame); probs = softmax; labels = argmax over 1..20. With `refine`, probs_refined = refine(probs on CPU,
+    rgb uint8) are scored too. `examples` frames, evenly spaced, are kept for figures.
+    """
+    n = len(dataset)
+    result = FrameEvaluation(torch.zeros(NUM_CLASSES, NUM_CLASSES, dtype=torch.int64),
+                             torch.zeros(NUM_CLASSES, NUM_CLASSES, dtype=torch.int64) if refine else None)
+    keep = {round(i * (n - 1) / max(examples - 1, 1)) for i in range(examples)} if examples and n else set()
+    net = net.to(device).eval()
+    for i in tqdm(range(n), desc="segmenting", disable=not progress, unit="frame"):
+        frame = dataset[i]
+        if frame.label is None:
+            raise DataError(frame_source(dataset, i), "has no labels: task=segmentation needs labelled frames")
+        if not bool(torch.isfinite(frame.depth).all()):
+            raise DataError(frame_source(dataset, i), "depth holds non-finite values (NaN or inf)")
+        rgbd = normalize_rgbd(frame.rgb, frame.depth, max_depth)[None].to(device)
+        start = time.perf_counter()
+        logits = predict_logits(net, rgbd)[0]
+        if logits.is_cuda:
+            torch.cuda.synchronize()
+        result.ms_net.append(1000 * (time.perf_counter() - start))
+        probs = logits.softmax(dim=0).cpu()
+        pred = labels_from_probs(probs)
+        result.confusion += confusion_matrix(pred, frame.label)
+        preds = {"network": pred}
+        if refine is not None:
+            rgb8 = to_uint8(frame.rgb)
+            start = time.perf_counter()
+            refined = refine(probs, rgb8)
+            result.ms_refine.append(1000 * (time.perf_counter() - start))
+            preds["refined"] = labels_from_probs(refined)
+            result.refined += confusion_matrix(preds["refined"], frame.label)
+        if i in keep:
+            result.examples.append({"title": f"{frame.scene} / {frame.frame_id}", "rgb": to_uint8(frame.rgb),
+                                    "label": frame.label.numpy(), "preds": {k: v.numpy() for k, v in preds.items()}})
+        result.frames += 1
+    return result
+
+
+def model_size(net: nn.Module) -> tuple[int, float]:
+    """(parameter count, MB of parameters and buffers in memory)."""
+    params = sum(p.numel() for p in net.parameters())
+    nbytes = sum(t.numel() * t.element_size() for t in list(net.parameters()) + list(net.buffers()))
+    return params, nbytes / 2 ** 20
+
+
+def select_split(dataset: RGBDDataset, meta: dict, split: str | None, path: str) -> tuple[RGBDDataset, list[str]]:
+    """The frames of the checkpoint's train/val/test scenes (split), or all frames (split null)."""
+    if split is None:
+        return dataset, dataset.scenes
+    splits = meta.get("splits") or {}
+    if split not in ("train", "val", "test"):
+        raise ConfigError(f"task.split must be train, val, test or null, got {split!r}")
+    if split not in splits:
+        raise DataError(path, f"records no {split} split; use task.split=null to evaluate every frame")
+    scenes = list(splits[split])
+    missing = [s for s in scenes if s not in dataset.scenes]
+    if missing:
+        raise ConfigError(f"the checkpoint's {split} scenes {missing} are not in this dataset (scenes: "
+                          f"{dataset.scenes}); use task.split=null to evaluate every frame")
+    return dataset.select_scenes(scenes), scenes
+
+
+def model_label(meta: dict) -> str:
+    """A short readable name: 'mobilenet_rgbd w=0.5', 'pspnet_mobilenet_v2 RGB-D', ..."""
+    kwargs = meta.get("kwargs") or {}
+    bits = [meta.get("arch", "?")]
+    if "width_mult" in kwargs:
+        bits.append(f"w={kwargs['width_mult']:g}")
+    bits.append("RGB-D" if meta.get("in_channels") == 4 else "RGB")
+    return " ".join(bits)
+
+
+def segmentation_report(evaluation: FrameEvaluation, net: nn.Module, meta: dict, **extra) -> dict:
+    """report.json's content: the final labels' metrics (refined when a refiner ran) and the run's facts."""
+    params, mb = model_size(net)
+    final = evaluation.refined if evaluation.refined is not None else evaluation.confusion
+    report = {**extra, "arch": meta["arch"], "model": model_label(meta), **summary_block(final),
+              "frames": evaluation.frames, "ms_per_frame": evaluation.ms_per_frame, "params": params, "model_mb": mb}
+    if evaluation.refined is not None:
+        report["network"] = {k: v for k, v in summary_block(evaluation.confusion).items()}
+        report["refine_ms_per_frame"] = evaluation.refine_ms_per_frame
+    return report
+
+
+def write_pages(report: dict, output_dir: Path, figure: str | None) -> None:
+    headline = ["overall accuracy", "mean class accuracy", "mIoU", "frames", "ms / frame", "params", "MB"]
+    values = [pct(report["overall_acc"]), pct(report["mean_class_acc"]), pct(report["miou"]), report["frames"],
+              num(report["ms_per_frame"]), f"{report['params'] / 1e6:.2f}M", num(report["model_mb"])]
+    classes = [[name, pct(report["class_acc"][name]), pct(report["class_iou"][name])]
+               for name in CLASS_NAMES[1:] if report["class_acc"].get(name) is not None
+               or report["class_iou"].get(name) is not None]
+    title = f"Segmentation: {report['model']} on {report.get('data', '?')}"
+    what = (f"checkpoint {report.get('checkpoint')}; {report['frames']} frames of "
+            f"{', '.join(report.get('scenes', [])) or 'the dataset'}; accuracies in %.")
+    md = [f"# {title}", "", what, "", markdown_table(headline, [values]), "", "## Per class", "",
+          markdown_table(["class", "accuracy", "IoU"], classes)]
+    blocks = [html_paragraph(what), html_table(headline, [values], "Summary"),
+              html_table(["class", "accuracy", "IoU"], classes, "Per class")]
+    if figure:
+        md += ["", f"![examples]({figure})"]
+        blocks.append(html_figure(figure, "colour, ground truth, prediction, overlay"))
+    write_text_atomic(output_dir / "report.md", "\n".join(md) + "\n")
+    write_text_atomic(output_dir / "report.html", html_page(title, blocks))
+
+
+def build_refine(cfg: DictConfig) -> Refine | None:
+    """The optional refinement step (task.refine: a _target_ building the callable), e.g. a dense CRF."""
+    spec = cfg.task.get("refine")
+    return instantiate(spec) if spec else None
+
+
+def run(cfg: DictConfig, output_dir: Path) -> dict:
+    if not cfg.get("ckpt_path"):
+        raise ConfigError("ckpt_path must be set: python evaluate.py task=segmentation ckpt_path=CKPT ...")
+    net, meta = load_segmenter(cfg.ckpt_path, num_classes=NUM_CLASSES)
+    dataset, scenes = select_split(instantiate(cfg.data.dataset), meta, cfg.task.get("split"), cfg.ckpt_path)
+    if not dataset.has_labels:
+        raise ConfigError(f"data={cfg.data.name} has no labels; task=segmentation needs a labelled dataset")
+    if len(dataset) == 0:
+        raise ConfigError("no frames to evaluate")
+    if float(cfg.data.max_depth) != meta["max_depth"]:
+        log.warning("the model was trained with depth normalised over 0..%g m; using that, not data.max_depth=%g",
+                    meta["max_depth"], cfg.data.max_depth)
+    torch.set_num_threads(int(cfg.task.get("threads") or torch.get_num_threads()))
+    evaluation = evaluate_frames(net, dataset, max_depth=meta["max_depth"], refine=build_refine(cfg),
+                                 device=cfg.get("device", "cpu"), examples=int(cfg.task.examples))
+    report = segmentation_report(evaluation, net, meta, checkpoint=str(cfg.ckpt_path), data=cfg.data.name,
+                                 split=cfg.task.get("split"), scenes=scenes,
+                                 image_size=[dataset[0].height, dataset[0].width])
+    figure = None
+    if evaluation.examples:
+        figure = segmentation_examples(evaluation.examples, output_dir / "examples.png").name
+        report["examples"] = figure
+    write_json_atomic(output_dir / "report.json", report)
+    write_pages(report, output_dir, figure)
+    print(f"{report['model']}: overall acc {pct(report['overall_acc'])}%  mean class acc "
+          f"{pct(report['mean_class_acc'])}%  mIoU {pct(report['miou'])}%  ({report['frames']} frames, "
+          f"{num(report['ms_per_frame'])} ms/frame)")
+    print(f"report: {output_dir / 'report.json'}, {output_dir / 'report.html'}")
+    return report

@@ -1,0 +1,98 @@
+"""train.py's task: fit a segmenter with Lightning, test the best checkpoint, write report.json."""
+
+from __future__ import annotations
+
+import logging
+import math
+from pathlib import Path
+
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from semmap.errors import DataError
+from semmap.evaluation.segmentation import summary_block
+from semmap.models.checkpoint import read_checkpoint
+from semmap.utils.io import write_json_atomic
+
+log = logging.getLogger(__name__)
+
+
+def check_resume(path: str | Path, net) -> Path:
+    """A checkpoint to resume from must exist, be ours and hold the architecture the config builds."""
+    path = Path(path)
+    meta = read_checkpoint(path)["semmap"]
+    if meta.get("builder") != net.spec["builder"] or meta.get("kwargs") != net.spec["kwargs"]:
+        raise DataError(path, f"holds {meta.get('arch')} {meta.get('kwargs')}, but the config builds "
+                              f"{net.arch} {net.spec['kwargs']}: choose the matching model= / experiment=")
+    return path
+
+
+def _mean(values: list[float]) -> float | None:
+    return sum(values) / len(values) if values else None
+
+
+def run(cfg: DictConfig, output_dir: Path) -> dict:
+    datamodule = instantiate(cfg.datamodule)
+    net = instantiate(cfg.model)
+    scheduler = instantiate(cfg.scheduler) if cfg.get("scheduler") else None
+    module = instantiate(cfg.module, net=net, optimizer=instantiate(cfg.optimizer), scheduler=scheduler)
+    ckpt_path = check_resume(cfg.ckpt_path, net) if cfg.get("ckpt_path") else None
+
+    # Paths come from the run folder (which DDP child processes share), not from interpolated strings.
+    callbacks = []
+    for name, callback_cfg in (cfg.get("callbacks") or {}).items():
+        if callback_cfg is None:
+            continue
+        is_checkpoint = str(callback_cfg.get("_target_", "")).endswith("ModelCheckpoint")
+        extra = {"dirpath": str(output_dir / "checkpoints")} if is_checkpoint else {}
+        callbacks.append(instantiate(callback_cfg, **extra))
+    logger = instantiate(cfg.logger, save_dir=str(output_dir)) if cfg.get("logger") else False
+    trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=logger, default_root_dir=str(output_dir))
+
+    trainer.fit(module, datamodule=datamodule, ckpt_path=str(ckpt_path) if ckpt_path else None)
+    checkpoint = trainer.checkpoint_callback
+    best = checkpoint.best_model_path if checkpoint is not None else ""
+    if cfg.task.get("test", True):
+        trainer.test(module, datamodule=datamodule, ckpt_path=best or None, verbose=False)
+
+    report = {
+        "arch": net.arch, "model": net.spec["kwargs"], "params": sum(p.numel() for p in net.parameters()),
+        "global_step": int(trainer.global_step), "epochs": int(trainer.current_epoch),
+        "best_checkpoint": best or None,
+        "last_checkpoint": str(output_dir / "checkpoints" / "last.ckpt")
+        if (output_dir / "checkpoints" / "last.ckpt").exists() else None,
+        "best_val_mean_class_acc": _score(checkpoint),
+        "resumed_from": str(ckpt_path) if ckpt_path else None,
+        "optimizer": OmegaConf.to_container(cfg.optimizer, resolve=True),
+        "train_loss_first": _mean(module.train_losses[:10]), "train_loss_last": _mean(module.train_losses[-10:]),
+        "splits": datamodule.splits,
+    }
+    for split in ("val", "test"):
+        if split in module.last_metrics:
+            report[split] = summary_block(module.last_metrics[split]["confusion"])
+    if trainer.is_global_zero:
+        write_json_atomic(output_dir / "report.json", report)
+        _print_summary(report, output_dir)
+    return report
+
+
+def _score(checkpoint) -> float | None:
+    score = getattr(checkpoint, "best_model_score", None)
+    if score is None:
+        return None
+    score = float(score.item() if isinstance(score, torch.Tensor) else score)
+    return None if math.isnan(score) else score
+
+
+def _print_summary(report: dict, output_dir: Path) -> None:
+    lines = [f"trained {report['arch']} for {report['global_step']} steps: loss "
+             f"{report['train_loss_first'] or float('nan'):.3f} -> {report['train_loss_last'] or float('nan'):.3f}"]
+    for split in ("val", "test"):
+        if split in report:
+            m = report[split]
+            lines.append(f"{split}: overall acc {100 * m['overall_acc']:.1f}%  mean class acc "
+                         f"{100 * m['mean_class_acc']:.1f}%  mIoU {100 * m['miou']:.1f}%")
+    lines.append(f"best checkpoint: {report['best_checkpoint']}")
+    lines.append(f"report: {output_dir / 'report.json'}   tensorboard --logdir {output_dir / 'tensorboard'}")
+    print("\n".join(lines))

@@ -1,0 +1,221 @@
+"""Training through the shipped configs: loss goes down, beats chance on held-out frames, resume, DDP, tasks."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from semmap.classes import NUM_CLASSES
+from semmap.errors import ConfigError, DataError
+from semmap.lit.losses import inverse_frequency_weights, weighted_cross_entropy
+from semmap.models import load_segmenter, mobilenet_rgbd
+from semmap.tasks.search import register_resolvers
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIGS = str(REPO / "configs")
+# Small and quick: every 3rd frame (20 per scene), frames at 120x160, 96x96 crops, batch 8.
+SMALL = ["data.every_n=3", "data.image_size=[120,160]", "datamodule.crop_size=[96,96]", "datamodule.num_workers=0",
+         "module.log_images=2", "trainer.enable_progress_bar=false"]
+
+
+def compose_cfg(config: str, overrides: list[str], output_dir: Path):
+    register_resolvers()
+    with initialize_config_dir(CONFIGS, version_base="1.3"):
+        cfg = compose(config, overrides=[*overrides, f"output_dir={output_dir}"])
+    OmegaConf.resolve(cfg)
+    return cfg
+
+
+def train(overrides: list[str], output_dir: Path) -> dict:
+    from semmap.tasks.train import run
+
+    output_dir.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(0)
+    return run(compose_cfg("train", [*SMALL, *overrides], output_dir), output_dir)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory, synthetic):
+    """40 steps, then resumed from last.ckpt at step 40 for 40 more (LR schedule over 80 steps throughout)."""
+    root = tmp_path_factory.mktemp("train")
+    common = ["trainer.val_check_interval=40", "scheduler.total_iters=80", "optimizer.lr=0.003"]
+    first = train([*common, "trainer.max_steps=40", "task.test=false"], root / "first")
+    last = root / "first" / "checkpoints" / "last.ckpt"
+    saved = torch.load(last, weights_only=True)
+    resumed = train([*common, "trainer.max_steps=80", f"ckpt_path={last}"], root / "resumed")
+    return {"first": first, "resumed": resumed, "saved": saved, "root": root}
+
+
+@pytest.mark.slow
+def test_training_lowers_the_loss_and_beats_chance_on_held_out_frames(trained):
+    report = trained["resumed"]
+    assert report["train_loss_last"] < 0.8 * trained["first"]["train_loss_first"]
+    test = report["test"]  # the held-out test scene, at full frame size
+    assert report["splits"]["test"] == ["scene0004_00"] and "scene0004_00" not in report["splits"]["train"]
+    present = [v for v in test["class_acc"].values() if v is not None]
+    chance = 1 / (NUM_CLASSES - 1)  # a uniform guess among the 20 classes
+    assert test["mean_class_acc"] > 2 * chance, test
+    assert test["overall_acc"] > 2 * chance and test["miou"] > chance / 2
+    assert len(present) >= 5
+
+
+@pytest.mark.slow
+def test_resume_continues_at_the_same_step_with_the_optimizer_state(trained):
+    saved = trained["saved"]
+    assert saved["global_step"] == 40
+    resumed_last = torch.load(trained["root"] / "resumed" / "checkpoints" / "last.ckpt", weights_only=True)
+    assert resumed_last["global_step"] == 80
+    assert trained["resumed"]["resumed_from"].endswith("last.ckpt")
+    # Adam's per-parameter step counters continue from 40, not from 0
+    steps_saved = {float(s["step"]) for s in saved["optimizer_states"][0]["state"].values()}
+    steps_resumed = {float(s["step"]) for s in resumed_last["optimizer_states"][0]["state"].values()}
+    assert steps_saved == {40.0} and steps_resumed == {80.0}
+    assert saved["lr_schedulers"][0]["last_epoch"] == 40 and resumed_last["lr_schedulers"][0]["last_epoch"] == 80
+    assert resumed_last["lr_schedulers"][0]["_last_lr"][0] == pytest.approx(0.0, abs=1e-9)  # poly reached its end
+    lr_40 = 0.003 * (1 - 40 / 80) ** 0.9
+    assert saved["lr_schedulers"][0]["_last_lr"][0] == pytest.approx(lr_40, rel=1e-6)
+
+
+@pytest.mark.slow
+def test_checkpoints_tensorboard_and_metadata(trained):
+    run_dir = trained["root"] / "resumed"
+    best = trained["resumed"]["best_checkpoint"]
+    assert best and Path(best).is_file() and Path(best).name.startswith("best-step")
+    net, meta = load_segmenter(best)
+    assert meta["arch"] == "mobilenet_rgbd" and meta["kwargs"]["width_mult"] == 0.5
+    assert meta["max_depth"] == 10.0 and meta["image_size"] == [120, 160] and meta["splits"]["val"] == ["scene0003_00"]
+    assert not net.training
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run_dir / "tensorboard")).Reload()
+    scalars = set(events.Tags()["scalars"])
+    assert {"train/loss", "val/mean_class_acc", "val/overall_acc", "val/miou", "val/loss"} <= scalars
+    assert any(t.startswith("val/iou/") for t in scalars) and any(t.startswith("lr-") for t in scalars)
+    image = events.Images("val/rgb_depth_truth_prediction")[-1]
+    assert image.width == 4 * 160 and image.height == 2 * 120  # 2 frames: rgb | depth | truth | prediction
+
+
+@pytest.mark.slow
+def test_segmentation_and_export_tasks_on_the_trained_checkpoint(trained, tmp_path, seven_scenes):
+    from semmap.tasks import export_onnx, segmentation
+
+    best = trained["resumed"]["best_checkpoint"]
+    cfg = compose_cfg("evaluate", ["task=segmentation", f"ckpt_path={best}", "data.every_n=3",
+                                   "data.image_size=[120,160]", "task.split=test", "task.examples=2"], tmp_path / "seg")
+    (tmp_path / "seg").mkdir()
+    report = segmentation.run(cfg, tmp_path / "seg")
+    saved = json.loads((tmp_path / "seg" / "report.json").read_text())
+    for key in ("overall_acc", "mean_class_acc", "miou", "class_acc", "class_iou", "frames", "ms_per_frame",
+                "params", "model_mb"):
+        assert key in saved, key
+    assert saved["frames"] == 20 and saved["scenes"] == ["scene0004_00"] and set(saved["class_acc"]) >= {"wall", "floor"}
+    # the same frames through the training loop's test step gave the same numbers (at 120x160 both)
+    assert saved["mean_class_acc"] == pytest.approx(trained["resumed"]["test"]["mean_class_acc"], abs=1e-9)
+    assert (tmp_path / "seg" / "report.html").read_text().count("<tr>") > 5
+    assert (tmp_path / "seg" / "examples.png").stat().st_size > 10000 and (tmp_path / "seg" / "report.md").is_file()
+    assert report["params"] == sum(p.numel() for p in mobilenet_rgbd(width_mult=0.5).parameters())
+
+    frames_root = str(seven_scenes.root)
+    cfg = compose_cfg("evaluate", ["task=export_onnx", f"ckpt_path={best}", "data=frames", f"data.root={frames_root}",
+                                   "task.frames=3"], tmp_path / "onnx")
+    (tmp_path / "onnx").mkdir()
+    export_onnx.run(cfg, tmp_path / "onnx")
+    onnx_report = json.loads((tmp_path / "onnx" / "report.json").read_text())
+    assert onnx_report["onnx_max_abs_diff"] < 1e-4 and onnx_report["onnx_argmax_agreement"] >= 0.999
+    assert onnx_report["dims"]["rgbd"] == ["batch", 4, "height", "width"]
+    assert len(onnx_report["frames"]["frames"]) == 3 and onnx_report["frames"]["per_input"][0]["shape"] == [1, 4, 480, 640]
+
+
+def test_class_weights_are_inverse_frequency_and_finite():
+    freq = torch.zeros(21)
+    freq[1], freq[2], freq[7] = 0.6, 0.3, 0.1  # all other classes absent from the training split
+    w = inverse_frequency_weights(freq)
+    assert torch.isfinite(w).all() and w[0] == 0 and (w[[3, 4, 20]] == 0).all()
+    assert w[2] / w[1] == pytest.approx(2.0) and w[7] / w[1] == pytest.approx(6.0)
+    assert float(w[[1, 2, 7]].mean()) == pytest.approx(1.0)
+    assert torch.equal(inverse_frequency_weights(torch.zeros(21)), torch.zeros(21))
+
+
+def test_weighted_loss_matches_torch_and_ignores_unlabelled():
+    g = torch.Generator().manual_seed(0)
+    logits, label = torch.randn(2, 21, 8, 8, generator=g), torch.randint(0, 21, (2, 8, 8), generator=g)
+    w = torch.rand(21, generator=g)
+    expected = torch.nn.functional.cross_entropy(logits, label, weight=w, ignore_index=0)
+    assert weighted_cross_entropy(logits, label, w) == pytest.approx(float(expected), rel=1e-5)
+    changed = logits.clone()
+    changed[label[:, None].expand_as(logits) == 0] += 100.0  # unlabelled pixels do not matter
+    assert weighted_cross_entropy(changed, label, w) == pytest.approx(float(expected), rel=1e-5)
+    assert weighted_cross_entropy(logits, torch.zeros_like(label), w) == 0  # nothing labelled: 0, not NaN
+
+
+def test_every_experiment_composes_and_builds(tmp_path):
+    from hydra.utils import instantiate
+
+    for name in ("mobilenet_rgbd_w1", "mobilenet_rgbd_w05", "pspnet_mbv2", "pspnet50"):
+        cfg = compose_cfg("train", [f"experiment={name}"], tmp_path)
+        net = instantiate(cfg.model)
+        assert net.num_classes == cfg.num_classes == NUM_CLASSES
+        assert cfg.scheduler.total_iters == cfg.trainer.max_steps and cfg.optimizer._partial_
+        assert cfg.datamodule.max_depth == cfg.data.max_depth
+    cfg = compose_cfg("train", ["hparams_search=random_lr_wd", "search.trial=4"], tmp_path)
+    assert 1e-4 <= cfg.optimizer.lr <= 1e-2 and 1e-6 <= cfg.optimizer.weight_decay <= 1e-3
+    other = compose_cfg("train", ["hparams_search=random_lr_wd", "search.trial=5"], tmp_path)
+    assert other.optimizer.lr != cfg.optimizer.lr
+
+
+def test_resuming_another_architecture_is_a_clear_error(tmp_path):
+    from semmap.models import save_segmenter
+    from semmap.tasks.train import check_resume
+
+    path = save_segmenter(mobilenet_rgbd(width_mult=1.0), tmp_path / "w1.ckpt", max_depth=10.0)
+    with pytest.raises(DataError, match="w1.ckpt: holds mobilenet_rgbd .*width_mult': 1.0.*config builds"):
+        check_resume(path, mobilenet_rgbd(width_mult=0.5))
+    with pytest.raises(DataError, match="checkpoint not found"):
+        check_resume(tmp_path / "absent.ckpt", mobilenet_rgbd(width_mult=0.5))
+
+
+def test_module_refuses_another_class_count():
+    from semmap.lit.segmentation import SegmentationModule
+
+    with pytest.raises(ConfigError, match="num_classes must be 21"):
+        SegmentationModule(mobilenet_rgbd(num_classes=14), torch.optim.Adam, num_classes=14)
+    with pytest.raises(ConfigError, match="predicts 14 classes"):
+        SegmentationModule(mobilenet_rgbd(num_classes=14), torch.optim.Adam)
+
+
+def run_cli(script: str, args: list[str], timeout: int = 600) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    return subprocess.run([sys.executable, str(REPO / script), *args], cwd=REPO, env=env, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+@pytest.mark.slow
+def test_ddp_two_processes_on_cpu(tmp_path, synthetic):
+    out = tmp_path / "ddp"
+    result = run_cli("train.py", [*SMALL, "data.every_n=6", "trainer.devices=2", "trainer.strategy=ddp",
+                                  "trainer.max_steps=4", "trainer.val_check_interval=4", "datamodule.batch_size=4",
+                                  "trainer.limit_val_batches=2", "task.test=false", f"output_dir={out}"])
+    assert result.returncode == 0, result.stderr[-3000:]
+    report = json.loads((out / "report.json").read_text())
+    assert report["global_step"] == 4
+    ckpt = torch.load(out / "checkpoints" / "last.ckpt", weights_only=True)
+    assert ckpt["global_step"] == 4
+    assert "Starting with 2 processes" in result.stderr + result.stdout
+
+
+def test_cli_errors_are_one_line(tmp_path):
+    result = run_cli("evaluate.py", ["task=segmentation", f"ckpt_path={tmp_path / 'absent.ckpt'}",
+                                     f"output_dir={tmp_path / 'o'}"])
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines()[-1] == f"error: {tmp_path / 'absent.ckpt'}: checkpoint not found"
+    from semmap.tasks import export_onnx
+
+    cfg = compose_cfg("evaluate", ["task=export_onnx"], tmp_path / "o")
+    with pytest.raises(ConfigError, match="ckpt_path must be set"):
+        export_onnx.run(cfg, tmp_path / "o")
