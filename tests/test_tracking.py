@@ -169,3 +169,13 @@ def test_unrelated_frames_are_lost_then_a_new_segment_starts(seven_frames, synth
     est = track.trajectory(segment=1)
     ref = track.ground_truth_trajectory()
     assert evaluate_trajectory(est, ref.subset(slice(20, None)), "none")["ate_rmse"] < ATE_GOAL
+
+
+def test_stream_gives_poses_frame_by_frame_and_the_map_so_far(seven_frames, seven_track):
+    tracker = OrbTracker()
+    streamed = list(tracker.stream(seven_frames[:12]))
+    assert [i for i, _ in streamed] == list(range(12))
+    for i, T_wc in streamed:
+        assert torch.allclose(T_wc, seven_track.T_wc[i], atol=1e-9)
+    assert tracker.keyframes == [k for k in seven_track.keyframes if k < 12]
+    assert len(tracker.map_points()) > 0

@@ -3,15 +3,17 @@
 The interface the map builders use (every source has it):
 
     source = hydra.utils.instantiate(cfg.poses.source)      # GroundTruthPoses, TrajectoryFilePoses, OrbTracker
-    track = source.run(frames)                              # frames: a dataset or any sequence of RGBDFrame
+    track = source.run(frames, progress=True)               # frames: a dataset or any sequence of RGBDFrame
     track.T_wc[i]        # (4,4) float64 camera-to-world of frames[i], or None: no pose (never a guessed one)
     track.has_pose(i)    # bool;  track.valid_indices() -> indices of frames with a pose
     track.trajectory(scene=None) -> Trajectory of the frames with a pose (one scene, or all)
+    track.ground_truth[i]  # the frame's own T_wc (or None); track.ground_truth_trajectory(scene=None)
     track.info           # counts for the report: frames, with_pose, without_pose, lost, relocalised, segments ...
     track.segment[i]     # tracking segment of frames[i] (-1 without pose); poses of different segments are
                          # in different world frames unless anchored (see OrbTracker `anchor`)
 
-    for i, T_wc in source.stream(frames): ...               # the same, frame by frame (T_wc or None)
+    for i, T_wc in source.stream(frames): ...               # the same, frame by frame (T_wc or None);
+                                                            # OrbTracker: source.map_points(), source.keyframes
 
 OrbTracker also fills, after `run`:
 
@@ -19,7 +21,7 @@ OrbTracker also fills, after `run`:
     track.map_points     # MapPoints (tracking/map.py):
         .positions_w   (P,3) float64 world positions
         .descriptors   (P,32) uint8 ORB descriptor (of its most recent keyframe observation)
-        .scene         list of P scene names
+        .scene         list of P scene names;  .segment (P,) int64 tracking segment;  .colors (P,3) uint8 RGB
         .obs_point, .obs_frame, .obs_keypoint (O,) int64 and .obs_uv (O,2) float32: observation k says map point
                        obs_point[k] is keypoint obs_keypoint[k] of keyframe obs_frame[k] (a frame index into
                        `frames`), seen at pixel obs_uv[k] = (u, v)

@@ -110,9 +110,18 @@ class OrbTracker(PoseSource):
     def _segments(self, poses: list) -> list[int]:
         return [s if T is not None else -1 for s, T in zip(self.frame_segment, poses)]
 
+    def map_points(self):
+        """The map so far (also after `stream`): MapPoints of the living points."""
+        return self.store.export()
+
+    @property
+    def keyframes(self) -> list[int]:
+        """Frame indices of the keyframes so far."""
+        return [kf.frame for seg in self.segments for kf in seg.keyframes]
+
     def _finish(self, track: PoseTrack) -> None:
-        track.map_points = self.store.export()
-        track.keyframes = [kf.frame for seg in self.segments for kf in seg.keyframes]
+        track.map_points = self.map_points()
+        track.keyframes = self.keyframes
         track.keyframe_keypoints = {kf.frame: kf.uv for seg in self.segments for kf in seg.keyframes}
         n_obs = track.map_points.num_observations
         info = self.counts
