@@ -1,0 +1,80 @@
+"""ONNX export: dynamic batch / height / width, parity with onnxruntime on random inputs and real frames."""
+
+import pytest
+import torch
+from torch import nn
+
+from conftest import shared_path
+from semmap.data.nyu import NYUDataset
+from semmap.data.transforms import normalize_rgbd
+from semmap.export.onnx import compare, dynamic_dims, export_onnx, ort_session
+from semmap.models import mobilenet_rgbd, pspnet_mobilenet_v2, pspnet_resnet50
+from semmap.models.inference import Predictor
+
+
+def lively(net: nn.Module, seed: int = 0) -> nn.Module:
+    """Random batch-norm statistics and a classifier scaled so the logits span about +-10 (not ~0.01)."""
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for m in net.modules():
+            if isinstance(m, nn.BatchNorm2d):
+                m.running_mean.copy_(torch.randn(m.num_features, generator=g) * 0.1)
+                m.running_var.copy_(torch.rand(m.num_features, generator=g) + 0.5)
+                m.weight.copy_(torch.rand(m.num_features, generator=g) + 0.5)
+                m.bias.copy_(torch.randn(m.num_features, generator=g) * 0.1)
+        net.eval()
+        scale = 10.0 / net(torch.rand(1, net.in_channels, 64, 64, generator=g) * 2 - 1).abs().max()
+        classifier = [m for m in net.head.modules() if isinstance(m, nn.Conv2d)][-1]
+        classifier.weight.mul_(scale)
+        classifier.bias.mul_(scale)
+    return net
+
+
+def real_inputs(seven_scenes, size=None) -> list[torch.Tensor]:
+    frames = [seven_scenes[0], seven_scenes[49], NYUDataset(shared_path("nyudv2_multitask_refinenet"))[0]]
+    inputs = []
+    for f in frames:
+        x = normalize_rgbd(f.rgb, f.depth, 10.0)[None]
+        inputs.append(x if size is None else torch.nn.functional.interpolate(x, size=size, mode="bilinear"))
+    return inputs
+
+
+@pytest.mark.parametrize("builder", [lambda: mobilenet_rgbd(width_mult=0.5), lambda: pspnet_mobilenet_v2(aux=True)],
+                         ids=["mobilenet_rgbd_w05", "pspnet_mbv2"])
+def test_onnx_matches_pytorch_on_random_and_real_frames(builder, tmp_path, seven_scenes):
+    torch.manual_seed(0)
+    predictor = Predictor(lively(builder())).eval()
+    path = export_onnx(predictor, tmp_path / "model.onnx", torch.zeros(1, 4, 64, 96))  # traced at another size
+    assert dynamic_dims(path)["rgbd"] == ["batch", 4, "height", "width"]
+    assert dynamic_dims(path)["logits"][0] == "batch" and dynamic_dims(path)["logits"][2:] == ["height", "width"]
+    session = ort_session(path, threads=2)
+    g = torch.Generator().manual_seed(1)
+    random = [torch.rand(2, 4, 120, 160, generator=g) * 2 - 1, torch.rand(1, 4, 97, 131, generator=g) * 2 - 1]
+    for inputs in (random, real_inputs(seven_scenes)):
+        result = compare(predictor, session, inputs)
+        assert result["max_abs_diff"] < 1e-4, result
+        assert result["argmax_agreement"] >= 0.999
+        assert min(r["max_abs_logit"] for r in result["per_input"]) > 1.0  # the test compares real signal
+    assert [r["shape"] for r in result["per_input"]][0] == [1, 4, 480, 640]
+    out = session.run(["logits"], {"rgbd": random[0].numpy()})[0]
+    assert out.shape == (2, 21, 120, 160) and (out[:, 1:].argmax(axis=1) + 1).min() >= 1
+    assert (out[:, 0] == -1e4).all()  # class 0 is never predicted in the exported graph either
+
+
+@pytest.mark.slow
+def test_pspnet50_onnx_parity(tmp_path, seven_scenes):
+    torch.manual_seed(0)
+    predictor = Predictor(lively(pspnet_resnet50())).eval()
+    path = export_onnx(predictor, tmp_path / "model.onnx", torch.zeros(1, 4, 64, 64))
+    result = compare(predictor, ort_session(path), real_inputs(seven_scenes, size=(120, 160))[:2])
+    assert result["max_abs_diff"] < 1e-4 and result["argmax_agreement"] >= 0.999
+
+
+def test_a_failed_export_leaves_no_file(tmp_path):
+    class Broken(nn.Module):
+        def forward(self, x):
+            raise RuntimeError("cannot trace")
+
+    with pytest.raises(RuntimeError):
+        export_onnx(Broken(), tmp_path / "model.onnx", torch.zeros(1, 4, 8, 8))
+    assert list(tmp_path.iterdir()) == []
