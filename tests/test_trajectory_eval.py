@@ -162,3 +162,19 @@ def test_task_trajectory_bad_file_is_one_line_error(tmp_path):
                            f"output_dir={tmp_path / 'run'}"], capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines()[-1] == f"error: {bad}: line 2: expected 8 numbers, found 7"
+
+
+@pytest.mark.parametrize("n_est, n_ref", [(60, 60), (80, 60), (40, 60)])
+def test_association_matches_evo_whichever_is_shorter(n_est, n_ref):
+    from evo.core import sync
+    from evo.core.trajectory import PoseTrajectory3D
+
+    rng = np.random.default_rng(n_est)
+    ref = make_ref(n_ref)
+    est_stamps = np.sort(rng.uniform(ref.timestamps[0] - 0.05, ref.timestamps[-1] + 0.05, n_est))
+    est = Trajectory(torch.from_numpy(est_stamps), make_ref(n_est, seed=3).T_wc)
+    to_evo = lambda tr: PoseTrajectory3D(poses_se3=list(tr.T_wc.numpy()), timestamps=tr.timestamps.numpy())  # noqa
+    ref_e, est_e = sync.associate_trajectories(to_evo(ref), to_evo(est), max_diff=0.01)
+    pairs = associate(est, ref, 0.01)
+    assert np.allclose(est.timestamps.numpy()[pairs.est_index], est_e.timestamps)
+    assert np.allclose(ref.timestamps.numpy()[pairs.ref_index], ref_e.timestamps)

@@ -42,7 +42,7 @@ class Association:
 def associate(est: Trajectory, ref: Trajectory, max_dt: float = 0.01) -> Association:
     """Each pose of the shorter trajectory to the nearest-in-time pose of the longer, within max_dt (as evo)."""
     est_t, ref_t = est.timestamps.numpy(), ref.timestamps.numpy()
-    if len(ref) > len(est):
+    if len(est) <= len(ref):  # evo starts from the estimate unless the reference is strictly shorter
         match = nearest_indices(est_t, ref_t, max_dt)
         keep = np.nonzero(match >= 0)[0]
         return Association(keep, match[keep])
