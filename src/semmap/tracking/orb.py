@@ -151,6 +151,7 @@ class OrbTracker(PoseSource):
         self.features: list[int] = []
         self.thresholds: list[int] = []
         self.seconds = 0.0
+        self._why = ""
         self.extractor.reset()
 
     def _start_segment(self, scene: str) -> None:
@@ -174,19 +175,20 @@ class OrbTracker(PoseSource):
             T_wc = self._initialise(index, frame, feats)
             self.frame_segment.append(seg.index)
             return T_wc
-        T_cw, ids, kps, inliers = self._track(feats, K, seg)
+        T_cw, ids, kps = self._track(feats, K, seg)
+        relocalised = False
         if T_cw is None:
             log.info("poses=orb: frame %d (%s) not tracked (%s; %d keypoints, FAST threshold %d); relocalising",
                      index, frame.frame_id, self._why, len(feats), feats.fast_threshold)
-            T_cw, ids, kps, inliers = self._relocalise(feats, K, seg)
-            if T_cw is not None:
-                self.counts["relocalised"] += 1
-                seg.T_cw_prev = None
+            T_cw, ids, kps = self._relocalise(feats, K, seg)
+            relocalised = T_cw is not None
+            self.counts["relocalised"] += int(relocalised)
         self.frame_segment.append(seg.index)
         if T_cw is None:
             self.counts["lost"] += 1
             self.counts["lost_frames"].append(index)
             seg.consecutive_lost += 1
+            seg.T_cw_prev = None  # the velocity is stale: the next frame matches descriptors first
             if seg.consecutive_lost >= self.max_lost:
                 log.warning("poses=orb: lost for %d frames at frame %d; starting a new segment (new map)",
                             seg.consecutive_lost, index)
@@ -195,7 +197,7 @@ class OrbTracker(PoseSource):
             return None
         seg.consecutive_lost = 0
         self.inliers.append(int(ids.size))
-        seg.T_cw_prev, seg.T_cw_last = seg.T_cw_last, T_cw
+        seg.T_cw_prev, seg.T_cw_last = (None if relocalised else seg.T_cw_last), T_cw
         seg.since_keyframe += 1
         T_wc = invert(T_cw)
         if self._need_keyframe(seg, T_wc, ids.size):
@@ -261,7 +263,7 @@ class OrbTracker(PoseSource):
 
     def _track(self, feats: FrameFeatures, K: np.ndarray, seg: Segment):
         """Motion-model prediction, projection search, PnP-RANSAC, refinement, tighter search, refinement."""
-        none = (None, None, None, None)
+        none = (None, None, None)
         if len(feats) < self.min_inliers or seg.local.size == 0:
             self._why = "too few keypoints"
             return none
@@ -287,14 +289,14 @@ class OrbTracker(PoseSource):
         ids, kps, visible = self._search(T_cw, local, feats, tree, K, self._frame_size, self.refine_radius)
         if ids.size < self.min_inliers:
             self._why = f"{ids.size} matches after the first pose"
-            return None, None, None, None
+            return None, None, None
         T_cw, inl, _ = self._refine(T_cw, ids, kps, feats, K)
         if int(inl.sum()) < self.min_inliers:
             self._why = f"{int(inl.sum())} inliers of {ids.size} matches"
-            return None, None, None, None
+            return None, None, None
         self.store.visible[visible] += 1
         self.store.found[ids[inl]] += 1
-        return T_cw, ids[inl], kps[inl], inl
+        return T_cw, ids[inl], kps[inl]
 
     def _descriptor_matches(self, feats: FrameFeatures, candidates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Brute-force Hamming matching of all keypoints to the candidate map points (ratio test 0.75)
@@ -311,7 +313,7 @@ class OrbTracker(PoseSource):
 
     def _relocalise(self, feats: FrameFeatures, K: np.ndarray, seg: Segment):
         """Descriptor matching of the whole frame to the segment's map points, PnP-RANSAC without a prior."""
-        none = (None, None, None, None)
+        none = (None, None, None)
         candidates = np.nonzero(self.store.alive[: self.store.n] & (self.store.segment[: self.store.n] == seg.index))[0]
         if candidates.size < self.relocalise_min_inliers or len(feats) < self.relocalise_min_inliers:
             return none
