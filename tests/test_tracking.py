@@ -179,3 +179,13 @@ def test_stream_gives_poses_frame_by_frame_and_the_map_so_far(seven_frames, seve
         assert torch.allclose(T_wc, seven_track.T_wc[i], atol=1e-9)
     assert tracker.keyframes == [k for k in seven_track.keyframes if k < 12]
     assert len(tracker.map_points()) > 0
+
+
+def test_a_kidnapped_camera_is_relocalised_against_the_keyframes(synthetic_frames):
+    # after 40 frames the camera jumps back ~0.9 m along its path: the motion model fails, relocalisation by
+    # descriptor matching against the segment's map points and PnP-RANSAC without a prior finds the pose
+    frames = synthetic_frames[:40] + synthetic_frames[10:13]
+    track = OrbTracker().run(frames)
+    assert track.info["relocalised"] == 1 and track.info["lost"] == 0 and track.info["segments"] == 1
+    for i in (40, 41, 42):
+        assert (track.T_wc[i][:3, 3] - frames[i].T_wc[:3, 3]).norm() < 0.01
