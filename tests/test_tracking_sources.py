@@ -11,7 +11,7 @@ from plyfile import PlyData
 
 from semmap.data.frames import FramesDataset
 from semmap.errors import ConfigError, DataError
-from semmap.formats.trajectory import read_tum, write_kitti, write_matrix_rows, write_tum
+from semmap.formats.trajectory import write_kitti, write_matrix_rows, write_tum
 from semmap.geometry.alignment import apply_similarity
 from semmap.geometry.se3 import quat_to_matrix
 from semmap.tracking.file import TrajectoryFilePoses
@@ -149,4 +149,5 @@ def test_task_track_bad_pose_file_is_a_one_line_error(tmp_path):
     proc = evaluate(["task=track", "data=frames", f"data.root={root}", "poses=file", f"poses.path={bad}",
                      "task.progress=false", f"output_dir={tmp_path / 'out'}"])
     assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines()[-1] == f"error: {bad}: line 2: holds a value that is not finite (NaN or inf)"
+    expected = f"error: {bad}: line 2: holds a value that is not finite (NaN or inf)"
+    assert proc.stderr.strip().splitlines()[-1] == expected

@@ -43,7 +43,8 @@ class PoseTrack:
 
     def ground_truth_trajectory(self, scene: str | None = None) -> Trajectory:
         """The frames' own poses (of one scene, or all) where they have one."""
-        idx = [i for i, T in enumerate(self.ground_truth) if T is not None and (scene is None or self.scenes[i] == scene)]
+        idx = [i for i, T in enumerate(self.ground_truth)
+               if T is not None and (scene is None or self.scenes[i] == scene)]
         return _trajectory(self.timestamps, self.ground_truth, idx)
 
 
