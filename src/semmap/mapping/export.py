@@ -1,0 +1,162 @@
+"""Map files: coloured PLY (class colours and RGB), OctoMap .bt through pyoctomap, our semantic .npz.
+
+Every file is written to a temporary name beside the target and renamed when complete.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from semmap.classes import PALETTE
+from semmap.errors import DataError
+from semmap.geometry.voxels import VoxelHashTable
+from semmap.mapping.fusion import BayesFusion, MaxFusion
+from semmap.mapping.occupancy import OccupancyModel
+from semmap.mapping.voxel_map import VoxelMap
+from semmap.utils.io import atomic_path
+
+NPZ_FORMAT = "semmap-voxel-map"
+NPZ_VERSION = 1
+
+
+def write_ply(path: str | Path, centres: Tensor, label: Tensor, colour: Tensor, confidence: Tensor | None = None) -> Path:
+    """Binary PLY of points: x y z, red green blue (class colours), label, confidence, rgb_red rgb_green rgb_blue.
+
+    centres (N,3) metres, label (N,) class ids, colour (N,3) RGB in [0,1], confidence (N,).
+    """
+    from plyfile import PlyData, PlyElement
+
+    n = int(centres.shape[0])
+    fields = [("x", "f4"), ("y", "f4"), ("z", "f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1"),
+              ("label", "u1"), ("confidence", "f4"), ("rgb_red", "u1"), ("rgb_green", "u1"), ("rgb_blue", "u1")]
+    data = np.empty(n, dtype=fields)
+    xyz = centres.detach().cpu().to(torch.float32).numpy()
+    data["x"], data["y"], data["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    lab = label.detach().cpu().numpy().astype(np.int64)
+    cls = PALETTE[lab]
+    data["red"], data["green"], data["blue"] = cls[:, 0], cls[:, 1], cls[:, 2]
+    data["label"] = lab.astype(np.uint8)
+    data["confidence"] = (np.ones(n, np.float32) if confidence is None
+                          else confidence.detach().cpu().to(torch.float32).numpy())
+    rgb = np.clip(colour.detach().cpu().to(torch.float32).numpy() * 255 + 0.5, 0, 255).astype(np.uint8)
+    data["rgb_red"], data["rgb_green"], data["rgb_blue"] = rgb[:, 0], rgb[:, 1], rgb[:, 2]
+    with atomic_path(path) as tmp:
+        PlyData([PlyElement.describe(data, "vertex")], text=False).write(str(tmp))
+    return Path(path)
+
+
+def read_ply(path: str | Path) -> dict[str, np.ndarray]:
+    from plyfile import PlyData
+
+    vertex = PlyData.read(str(path))["vertex"]
+    return {name: np.asarray(vertex[name]) for name in vertex.data.dtype.names}
+
+
+def to_octomap(vm: VoxelMap):
+    """A pyoctomap OcTree holding each voxel of the map at its log-odds (same resolution and sensor model)."""
+    import pyoctomap
+
+    tree = pyoctomap.OcTree(vm.resolution)
+    occ = vm.occupancy
+    tree.setProbHit(occ.prob_hit)
+    tree.setProbMiss(occ.prob_miss)
+    tree.setClampingThresMin(occ.clamp_min)
+    tree.setClampingThresMax(occ.clamp_max)
+    tree.setOccupancyThres(occ.occupancy_threshold)
+    centres = vm.centres().numpy()
+    values = vm.logodds.numpy()
+    for value in np.unique(values):  # one call per distinct log-odds value (few: hits and misses are quantised)
+        tree.updateNodes(centres[values == value], float(value), lazy_eval=True)
+    tree.updateInnerOccupancy()
+    return tree
+
+
+def write_bt(path: str | Path, vm: VoxelMap) -> Path:
+    """The occupancy as an OctoMap binary tree (.bt: free / occupied per leaf, pruned), written by pyoctomap."""
+    tree = to_octomap(vm)
+    with atomic_path(path) as tmp:
+        if not tree.writeBinary(str(tmp)):
+            raise DataError(path, "pyoctomap could not write the .bt file")
+    return Path(path)
+
+
+def octomap_leaves(tree) -> tuple[np.ndarray, np.ndarray]:
+    """Finest-level voxel keys (M,3) of a pyoctomap tree (pruned leaves expanded) and their occupancy (M,) bool."""
+    res = tree.getResolution()
+    keys, occupied = [], []
+    for leaf in tree.begin_leafs():
+        centre = np.asarray(leaf.getCoordinate(), dtype=np.float64)
+        n = 1 << (16 - leaf.getDepth())
+        first = np.round(centre / res - n / 2).astype(np.int64) + 32768
+        grid = np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+        keys.append(first + grid)
+        occupied.append(np.full(n ** 3, bool(tree.isNodeOccupied(leaf))))
+    if not keys:
+        return np.empty((0, 3), np.int64), np.empty(0, bool)
+    return np.concatenate(keys), np.concatenate(occupied)
+
+
+def read_bt(path: str | Path):
+    """A pyoctomap OcTree read from a .bt file (DataError when pyoctomap cannot read it)."""
+    import pyoctomap
+
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, ".bt file not found")
+    tree = pyoctomap.OcTree(0.1)
+    if not tree.readBinary(str(path)):
+        raise DataError(path, "pyoctomap cannot read this as an OctoMap binary tree (.bt)")
+    return tree
+
+
+def save_npz(path: str | Path, vm: VoxelMap) -> Path:
+    """Our semantic map file: voxel keys, log-odds, semantic slots and fused label state, colours, parameters."""
+    occ = vm.occupancy
+    meta = {"format": NPZ_FORMAT, "version": NPZ_VERSION, "resolution": vm.resolution, "max_range": vm.max_range,
+            "scans": vm.scans, "fusion": vm.fusion.name, "num_classes": vm.fusion.num_classes,
+            "occupancy": {"prob_hit": occ.prob_hit, "prob_miss": occ.prob_miss, "clamp_min": occ.clamp_min,
+                          "clamp_max": occ.clamp_max, "occupancy_threshold": occ.occupancy_threshold}}
+    if isinstance(vm.fusion, BayesFusion):
+        meta["floor"] = float(np.exp(vm.fusion.log_floor))
+    if isinstance(vm.fusion, MaxFusion):
+        meta["decay"] = vm.fusion.decay
+    arrays = {"codes": vm.table.codes, "logodds": vm.logodds, "sem_index": vm.sem_index, "sem_voxel": vm.sem_voxel,
+              "colour": vm.colour, "hits": vm.hits, **{f"state_{k}": v for k, v in vm.sem_state.items()}}
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, meta=np.array(json.dumps(meta)),
+                                **{k: v.detach().cpu().numpy() for k, v in arrays.items()})
+    return Path(path)
+
+
+def load_npz(path: str | Path, device=None) -> VoxelMap:
+    """A VoxelMap read back from save_npz's file, identical to the one saved."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, "semantic map file not found")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            arrays = {k: torch.from_numpy(data[k].copy()) for k in data.files if k != "meta"}
+    except (ValueError, OSError, KeyError, json.JSONDecodeError) as error:
+        raise DataError(path, f"cannot be read as a semantic map (.npz) ({error})") from None
+    if meta.get("format") != NPZ_FORMAT:
+        raise DataError(path, f"is not a {NPZ_FORMAT} file")
+    if meta.get("version") != NPZ_VERSION:
+        raise DataError(path, f"has format version {meta.get('version')}, this reader knows {NPZ_VERSION}")
+    fusion = (BayesFusion(meta["num_classes"], meta["floor"]) if meta["fusion"] == "bayes"
+              else MaxFusion(meta["num_classes"], meta["decay"]))
+    vm = VoxelMap(meta["resolution"], fusion, OccupancyModel(**meta["occupancy"]), meta["max_range"], device,
+                  capacity=16)
+    vm.table = VoxelHashTable.from_codes(arrays["codes"], vm.device)
+    vm.logodds, vm.sem_index, vm.sem_voxel = arrays["logodds"], arrays["sem_index"], arrays["sem_voxel"]
+    vm.colour, vm.hits, vm.scans = arrays["colour"], arrays["hits"], int(meta["scans"])
+    vm.sem_state = {k[len("state_"):]: v for k, v in arrays.items() if k.startswith("state_")}
+    return vm
+
+

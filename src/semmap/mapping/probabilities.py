@@ -1,0 +1,86 @@
+"""Checks and aggregations of per-class probability vectors: product of experts, mean, majority vote, KL."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from semmap.classes import UNLABELLED
+from semmap.errors import SemmapError
+
+
+class ProbabilityError(SemmapError, ValueError):
+    """Probabilities that are not (N,C) non-negative rows summing to one."""
+
+
+def check_probabilities(probs: Tensor, dim: int = -1, atol: float = 1e-3, what: str = "probabilities") -> Tensor:
+    """Refuse non-finite, negative or unnormalised probabilities along dim; returns probs unchanged."""
+    if not torch.is_floating_point(probs):
+        raise ProbabilityError(f"{what} must be floating point, got {probs.dtype}")
+    if probs.numel() == 0:
+        return probs
+    if not bool(torch.isfinite(probs).all()):
+        raise ProbabilityError(f"{what} hold NaN or infinite values")
+    if float(probs.min()) < -1e-6:
+        raise ProbabilityError(f"{what} hold negative values (min {float(probs.min()):.3g})")
+    sums = probs.sum(dim=dim, dtype=torch.float32)
+    worst = float((sums - 1).abs().max())
+    if worst > atol:
+        raise ProbabilityError(f"{what} do not sum to one over classes (worst row sums to "
+                               f"{float(sums.flatten()[(sums - 1).abs().flatten().argmax()]):.4f})")
+    return probs
+
+
+def predicted_labels(probs: Tensor, dim: int = -1) -> Tensor:
+    """Arg-max class over classes 1..C-1 (0 = unlabelled is never predicted). probs (...,C) -> (...) int64."""
+    return probs.narrow(dim, 1, probs.shape[dim] - 1).argmax(dim=dim) + 1
+
+
+def segment_log_product(log_probs: Tensor, group: Tensor, num_groups: int) -> Tensor:
+    """Product of experts in log space: per group, the sum of log-probabilities (N,C) -> normalised (G,C)."""
+    out = torch.zeros(num_groups, log_probs.shape[1], dtype=log_probs.dtype, device=log_probs.device)
+    out.index_add_(0, group, log_probs)
+    return out - torch.logsumexp(out, dim=1, keepdim=True)
+
+
+def product_of_experts(probs: Tensor, group: Tensor, num_groups: int, floor: float = 1e-6) -> Tensor:
+    """Element-wise product of each group's probability vectors, renormalised (computed in log space).
+
+    probs (N,C), group (N,) in 0..G-1 -> (G,C). Probabilities are floored at `floor` before the log so one
+    zero vote cannot veto a class outright.
+    """
+    return segment_log_product(probs.clamp_min(floor).log(), group, num_groups).exp()
+
+
+def segment_mean(probs: Tensor, group: Tensor, num_groups: int) -> Tensor:
+    """Arithmetic mean of each group's probability vectors. (N,C), (N,) -> (G,C); empty groups are zero."""
+    total = torch.zeros(num_groups, probs.shape[1], dtype=probs.dtype, device=probs.device)
+    total.index_add_(0, group, probs)
+    count = torch.bincount(group, minlength=num_groups).clamp_min(1).to(probs.dtype)
+    return total / count[:, None]
+
+
+def majority_vote(probs: Tensor, group: Tensor, num_groups: int) -> Tensor:
+    """Vote shares of each group's arg-max labels (G,C); ties go to the lower class id on arg-max."""
+    labels = predicted_labels(probs)
+    votes = torch.zeros(num_groups, probs.shape[1], dtype=probs.dtype, device=probs.device)
+    votes.index_put_((group, labels), torch.ones_like(labels, dtype=probs.dtype), accumulate=True)
+    return votes / votes.sum(dim=1, keepdim=True).clamp_min(1)
+
+
+def kl_divergence(p: Tensor, q: Tensor, floor: float = 1e-6) -> Tensor:
+    """KL(p || q) per row, (N,C), (N,C) -> (N,), with both floored at `floor` (then renormalised)."""
+    p = p.clamp_min(floor)
+    q = q.clamp_min(floor)
+    p = p / p.sum(dim=1, keepdim=True)
+    q = q / q.sum(dim=1, keepdim=True)
+    return (p * (p.log() - q.log())).sum(dim=1)
+
+
+def one_hot(labels: Tensor, num_classes: int) -> Tensor:
+    """Class ids (...) -> float32 one-hot (...,C)."""
+    return torch.nn.functional.one_hot(labels.clamp(0, num_classes - 1), num_classes).to(torch.float32)
+
+
+__all__ = ["ProbabilityError", "check_probabilities", "predicted_labels", "product_of_experts", "segment_mean",
+           "majority_vote", "kl_divergence", "one_hot", "segment_log_product", "UNLABELLED"]

@@ -1,0 +1,146 @@
+"""A sparse semantic occupancy map: OctoMap's log-odds occupancy per voxel, labels fused per occupied voxel."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from semmap.errors import ConfigError
+from semmap.geometry.voxels import ScanKeys, VoxelHashTable, keys_to_coords, scan_keys, unpack_keys
+from semmap.mapping.fusion import BayesFusion, MaxFusion
+from semmap.mapping.occupancy import OccupancyModel
+
+
+class VoxelMap:
+    """Voxels in a hash table keyed by OctoMap keys; dense per-voxel arrays behind it.
+
+    Every voxel a ray passes or ends in has a log-odds occupancy (`logodds`, float32). Voxels that received at
+    least one labelled end point also have a semantic slot (`sem_index` >= 0) into the fusion's state and the
+    mean colour of the points that hit them. `integrate` is one scan, updated as OctoMap's insertPointCloud.
+    """
+
+    def __init__(self, resolution: float, fusion: BayesFusion | MaxFusion, occupancy: OccupancyModel | None = None,
+                 max_range: float = -1.0, device=None, capacity: int = 1 << 18):
+        if not resolution > 0:
+            raise ConfigError(f"map resolution must be positive, got {resolution}")
+        self.resolution = float(resolution)
+        self.fusion = fusion
+        self.occupancy = occupancy or OccupancyModel()
+        self.max_range = float(max_range)
+        self.device = torch.device(device) if device is not None else torch.device("cpu")
+        self.table = VoxelHashTable(capacity, self.device)
+        self.logodds = torch.empty(0, dtype=torch.float32, device=self.device)
+        self.sem_index = torch.empty(0, dtype=torch.int32, device=self.device)
+        self.sem_voxel = torch.empty(0, dtype=torch.int64, device=self.device)  # semantic slot -> voxel index
+        self.sem_state = fusion.init(0, self.device)
+        self.colour = torch.empty(0, 3, dtype=torch.float32, device=self.device)
+        self.hits = torch.empty(0, dtype=torch.int32, device=self.device)
+        self.scans = 0
+
+    # -- sizes -------------------------------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return len(self.table)
+
+    @property
+    def num_semantic(self) -> int:
+        return int(self.sem_voxel.numel())
+
+    def nbytes(self) -> int:
+        """Bytes held in memory by the map's tensors (hash table included)."""
+        arrays = [self.logodds, self.sem_index, self.sem_voxel, self.colour, self.hits, *self.sem_state.values()]
+        return self.table.nbytes() + sum(a.numel() * a.element_size() for a in arrays)
+
+    # -- update ------------------------------------------------------------------------------------------------
+    def _voxels(self, codes: Tensor) -> Tensor:
+        index = self.table.insert(codes)
+        grow = len(self.table) - self.logodds.numel()
+        if grow > 0:
+            self.logodds = torch.cat([self.logodds, torch.zeros(grow, dtype=torch.float32, device=self.device)])
+            self.sem_index = torch.cat([self.sem_index, torch.full((grow,), -1, dtype=torch.int32,
+                                                                   device=self.device)])
+        return index
+
+    def _semantic_slots(self, voxels: Tensor) -> Tensor:
+        slots = self.sem_index[voxels].long()
+        new = slots < 0
+        count = int(new.sum())
+        if count:
+            fresh = torch.arange(self.num_semantic, self.num_semantic + count, device=self.device)
+            slots[new] = fresh
+            self.sem_index[voxels[new]] = fresh.to(torch.int32)
+            self.sem_voxel = torch.cat([self.sem_voxel, voxels[new]])
+            self.sem_state = self.fusion.grow(self.sem_state, count)
+            self.colour = torch.cat([self.colour, torch.zeros(count, 3, dtype=torch.float32, device=self.device)])
+            self.hits = torch.cat([self.hits, torch.zeros(count, dtype=torch.int32, device=self.device)])
+        return slots
+
+    def integrate(self, origin: Tensor, points: Tensor, probs: Tensor | None = None, rgb: Tensor | None = None,
+                  labelled: Tensor | None = None, ray_start: Tensor | None = None) -> ScanKeys:
+        """Insert one scan: sensor origin (3,), end points (N,3) world metres, class probabilities (N,C),
+        colours (N,3) in [0,1], labelled (N,) bool (points whose probabilities count; default all), ray_start
+        (N,) optional fractions of the rays other rays of the scan are known to cover (CoherentRays.starts).
+
+        Occupancy: each voxel of the scan is updated once (miss along rays, hit at end points, hit wins).
+        Labels: the mean probability vector of the scan's labelled points in a voxel is one measurement.
+        """
+        points = points.to(self.device)
+        keys = scan_keys(origin.to(self.device), points, self.resolution, self.max_range, ray_start)
+        free = self._voxels(keys.free)
+        occ = self._voxels(keys.occupied)
+        self.logodds[free] = self.occupancy.update(self.logodds[free], hit=False)
+        self.logodds[occ] = self.occupancy.update(self.logodds[occ], hit=True)
+        self.scans += 1
+        if probs is None or not occ.numel():
+            return keys
+        use = keys.point_voxel >= 0
+        if labelled is not None:
+            use &= labelled.to(self.device)
+        group = keys.point_voxel[use]
+        if not group.numel():
+            return keys
+        present, group = torch.unique(group, return_inverse=True)
+        K = present.numel()
+        probs = probs.to(self.device)[use].to(torch.float32)
+        total = torch.zeros(K, probs.shape[1], dtype=torch.float32, device=self.device).index_add_(0, group, probs)
+        count = torch.bincount(group, minlength=K)
+        measurement = total / count[:, None]
+        slots = self._semantic_slots(occ[present])
+        self.fusion.update(self.sem_state, slots, measurement)
+        if rgb is not None:
+            colour = torch.zeros(K, 3, dtype=torch.float32, device=self.device)
+            colour.index_add_(0, group, rgb.to(self.device)[use].to(torch.float32))
+            seen = self.hits[slots].to(torch.float32)
+            self.colour[slots] = (self.colour[slots] * seen[:, None] + colour) / (seen + count)[:, None]
+        self.hits[slots] += count.to(torch.int32)
+        return keys
+
+    # -- queries -----------------------------------------------------------------------------------------------
+    def occupied_mask(self) -> Tensor:
+        """(n,) bool over all voxels."""
+        return self.occupancy.occupied(self.logodds)
+
+    def keys(self, index: Tensor | None = None) -> Tensor:
+        """OctoMap keys (n,3) int64 of all voxels (or of `index`)."""
+        codes = self.table.codes if index is None else self.table.codes[index]
+        return unpack_keys(codes)
+
+    def centres(self, index: Tensor | None = None) -> Tensor:
+        return keys_to_coords(self.keys(index), self.resolution)
+
+    def semantic_occupied(self) -> tuple[Tensor, Tensor]:
+        """Voxel indices (M,) of occupied voxels that carry labels, and their semantic slots (M,)."""
+        slots = torch.arange(self.num_semantic, device=self.device)
+        voxels = self.sem_voxel
+        keep = self.occupancy.occupied(self.logodds[voxels])
+        return voxels[keep], slots[keep]
+
+    def labelled_voxels(self) -> dict[str, Tensor]:
+        """Occupied labelled voxels: centres (M,3) float64, label (M,), confidence (M,), colour (M,3) in [0,1]."""
+        voxels, slots = self.semantic_occupied()
+        state = {k: v[slots] for k, v in self.sem_state.items()}
+        label, conf = self.fusion.labels(state)
+        return {"centres": self.centres(voxels), "label": label, "confidence": conf, "colour": self.colour[slots],
+                "keys": self.keys(voxels)}
+
+    def semantic_probabilities(self, slots: Tensor) -> Tensor:
+        return self.fusion.probabilities({k: v[slots] for k, v in self.sem_state.items()})
