@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fcntl
 import json
 import logging
 import os
@@ -89,8 +90,18 @@ def generate_scenes(root: str | Path | None = None, num_scenes: int = 5, frames_
     if (target / "COMPLETE").is_file():
         return target
     base.mkdir(parents=True, exist_ok=True)
+    with open(base / f".{key}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # one process renders; the others wait here, then find it done
+        if not (target / "COMPLETE").is_file():
+            _render_all(base, key, target, num_scenes, frames_per_scene, seed, step, progress)
+    return target
+
+
+def _render_all(base: Path, key: str, target: Path, num_scenes: int, frames_per_scene: int, seed: int,
+                step: float, progress: bool) -> None:
+    for stale in base.glob(f".{key}.partial-*"):  # left by an interrupted run; we hold the lock
+        shutil.rmtree(stale, ignore_errors=True)
     tmp = base / f".{key}.partial-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
     kinds = list(ROOM_KINDS)
     order = np.random.default_rng(seed).permutation(len(kinds))
     log.info("generating %d synthetic scenes into %s", num_scenes, target)
@@ -100,11 +111,8 @@ def generate_scenes(root: str | Path | None = None, num_scenes: int = 5, frames_
     write_tsv(tmp / TSV_NAME)
     (tmp / "COMPLETE").write_text(json.dumps({"version": GENERATOR_VERSION, "seed": seed, "num_scenes": num_scenes,
                                               "frames_per_scene": frames_per_scene, "step": step}) + "\n")
-    try:
-        os.replace(tmp, target)
-    except OSError:  # another process finished first
-        shutil.rmtree(tmp, ignore_errors=True)
-    return target
+    shutil.rmtree(target, ignore_errors=True)  # a half-finished copy from an older generator run
+    os.replace(tmp, target)
 
 
 def SyntheticScenes(root=None, num_scenes: int = 5, frames_per_scene: int = 60, seed: int = 0, step: float = 0.03,
