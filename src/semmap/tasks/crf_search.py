@@ -1,0 +1,239 @@
+"""task=crf_search: random search of the CRF parameters for the best post-CRF mean class accuracy.
+
+As the paper (section 3.4): sample the kernel parameters crf.search.samples times and keep the setting with the
+best post-CRF mean per-class accuracy on validation images, crf.search.per_scene of them per scene. Writes
+trials.json, report.json, report.md, search.png and the winner as a crf config file, DIR/crf/<name>.yaml.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import torch  # noqa: E402
+from hydra.utils import instantiate  # noqa: E402
+from omegaconf import DictConfig  # noqa: E402
+from torch import Tensor  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from semmap.classes import NUM_CLASSES  # noqa: E402
+from semmap.data.base import RGBDDataset  # noqa: E402
+from semmap.data.transforms import normalize_rgbd  # noqa: E402
+from semmap.errors import ConfigError, DataError, SemmapError  # noqa: E402
+from semmap.evaluation.figures import save_figure  # noqa: E402
+from semmap.evaluation.report import markdown_table, pct  # noqa: E402
+from semmap.evaluation.segmentation import confusion_matrix, metrics_from_confusion  # noqa: E402
+from semmap.models.checkpoint import load_segmenter  # noqa: E402
+from semmap.models.inference import predict_logits  # noqa: E402
+from semmap.refine.checks import check_iterations  # noqa: E402
+from semmap.refine.search import PARAMS, candidates, check_ranges  # noqa: E402
+from semmap.refine.upsample import labels  # noqa: E402
+from semmap.utils.io import write_json_atomic, write_text_atomic  # noqa: E402
+
+log = logging.getLogger(__name__)
+
+Refine = Callable[[Tensor, Tensor], Tensor]
+
+
+@dataclass
+class SegmentedFrame:
+    """One frame's network output, kept for repeated refinement: probs (21,H,W) float16, rgb (H,W,3) uint8."""
+
+    name: str
+    probs: Tensor
+    rgb: Tensor
+    label: Tensor | None
+
+
+def frame_source(dataset: RGBDDataset, index: int) -> str:
+    record = dataset.records[index]
+    return str(record.files.get("depth") or next(iter(record.files.values()), f"frame {index}"))
+
+
+def select_frames(dataset: RGBDDataset, per_scene: int | None = None, total: int | None = None) -> list[int]:
+    """Indices of per_scene evenly spaced frames of each scene (all when None), then `total` evenly spaced."""
+    chosen = []
+    for scene in dataset.scenes:
+        idx = dataset.frame_indices(scene)
+        if per_scene is not None and len(idx) > per_scene:
+            # the middle of per_scene equal parts of the scene
+            idx = [idx[int((k + 0.5) * len(idx) / per_scene)] for k in range(per_scene)]
+        chosen += idx
+    if total is not None and len(chosen) > total:
+        chosen = [chosen[int((k + 0.5) * len(chosen) / total)] for k in range(total)]
+    return chosen
+
+
+def scene_split(dataset: RGBDDataset, meta: dict, split: str | None, ckpt: str) -> RGBDDataset:
+    """The frames of the checkpoint's train/val/test scenes (split), or every frame (split null)."""
+    if split is None:
+        return dataset
+    if split not in ("train", "val", "test"):
+        raise ConfigError(f"task.split must be train, val, test or null, got {split!r}")
+    scenes = (meta.get("splits") or {}).get(split)
+    if not scenes:
+        raise DataError(ckpt, f"records no {split} split; use task.split=null to use every frame")
+    missing = [s for s in scenes if s not in dataset.scenes]
+    if missing:
+        raise ConfigError(f"the checkpoint's {split} scenes {missing} are not in this dataset "
+                          f"(scenes: {dataset.scenes}); use task.split=null to use every frame")
+    return dataset.select_scenes(list(scenes))
+
+
+def segment_frames(net, dataset: RGBDDataset, indices: list[int], max_depth: float, device="cpu",
+                   progress: bool = True) -> list[SegmentedFrame]:
+    """The network's upsampled class probabilities for the chosen frames (stored as float16)."""
+    out = []
+    for i in tqdm(indices, desc="segmenting", unit="frame", disable=not progress):
+        frame = dataset[i]
+        if not bool(torch.isfinite(frame.depth).all()):
+            raise DataError(frame_source(dataset, i), "depth holds non-finite values (NaN or inf)")
+        rgbd = normalize_rgbd(frame.rgb, frame.depth, max_depth)[None].to(device)
+        probs = predict_logits(net, rgbd)[0].float().softmax(0).cpu()
+        rgb = (frame.rgb.permute(1, 2, 0) * 255).round().clamp(0, 255).to(torch.uint8).contiguous()
+        out.append(SegmentedFrame(f"{frame.scene}/{frame.frame_id}", probs.half(), rgb, frame.label))
+    return out
+
+
+def refine_frame(refine: Refine, frame: SegmentedFrame) -> Tensor:
+    """Refined labels (H,W) of one frame; a refinement error names the frame."""
+    probs = frame.probs.float()
+    probs /= probs.sum(0, keepdim=True)  # undo float16 rounding of the sums
+    try:
+        return labels(refine(probs, frame.rgb))
+    except SemmapError as error:
+        raise SemmapError(f"{frame.name}: {error}") from None
+
+
+def score(refine: Refine, frames: list[SegmentedFrame]) -> dict:
+    """overall_acc, mean_class_acc, miou of the refined labels over all frames' pixels together."""
+    cm = torch.zeros(NUM_CLASSES, NUM_CLASSES, dtype=torch.int64)
+    for frame in frames:
+        cm += confusion_matrix(refine_frame(refine, frame), frame.label)
+    m = metrics_from_confusion(cm)
+    return {k: m[k] for k in ("overall_acc", "mean_class_acc", "miou")}
+
+
+def crf_params(crf: DictConfig) -> dict[str, float]:
+    """The kernel parameters of the crf config."""
+    return {name: float(crf[name]) for name in PARAMS}
+
+
+def random_search(make_refiner: Callable[..., Refine], frames: list[SegmentedFrame], start: dict, ranges: dict,
+                  samples: int, seed: int = 0, progress: bool = True) -> list[dict]:
+    """Score `start` and `samples` random parameter sets; trials in order, each {trial, params, scores, ms}."""
+    trials = []
+    bar = tqdm(candidates(start, check_ranges(ranges), samples, seed), desc="CRF search", unit="trial",
+               disable=not progress)
+    for k, params in enumerate(bar):
+        began = time.perf_counter()
+        scores = score(make_refiner(**params), frames)
+        trials.append({"trial": k, "start": k == 0, "params": params, **scores,
+                       "ms_per_frame": 1000 * (time.perf_counter() - began) / len(frames)})
+        bar.set_postfix(best=f"{100 * max(t['mean_class_acc'] for t in trials):.1f}%")
+    return trials
+
+
+def best_trial(trials: list[dict]) -> dict:
+    """The trial with the highest mean class accuracy (the earliest on ties)."""
+    return max(trials, key=lambda t: (t["mean_class_acc"] if not math.isnan(t["mean_class_acc"]) else -1,
+                                      -t["trial"]))
+
+
+def params_file_text(params: dict, iterations: int, note: str) -> str:
+    """A crf config file: the default group file with these parameters (loads with crf=<its name>)."""
+    lines = [f"# {line}" for line in note.splitlines()]
+    lines += ["defaults:", "  - default", "  - _self_", "", f"iterations: {int(iterations)}"]
+    lines += [f"{name}: {params[name]:.6g}" for name in PARAMS]
+    return "\n".join(lines) + "\n"
+
+
+def search_figure(trials: list[dict], path: Path) -> Path:
+    """Mean class accuracy of every trial, and against each parameter (log scale); start and best marked."""
+    best = best_trial(trials)
+    fig, axes = plt.subplots(1, len(PARAMS) + 1, figsize=(3.0 * (len(PARAMS) + 1), 3.0), squeeze=False)
+    acc = [100 * t["mean_class_acc"] for t in trials]
+    ax = axes[0, 0]
+    ax.plot(range(len(trials)), acc, "o", ms=3, color="tab:blue")
+    ax.axhline(acc[0], color="grey", ls="--", lw=1, label="start (trial 0)")
+    ax.plot([best["trial"]], [100 * best["mean_class_acc"]], "*", ms=12, color="tab:red", label="best")
+    ax.set_xlabel("trial")
+    ax.set_ylabel("post-CRF mean class accuracy (%)")
+    ax.legend(fontsize=7)
+    for ax, name in zip(axes[0, 1:], PARAMS):
+        values = [t["params"][name] for t in trials]
+        ax.plot(values, acc, "o", ms=3, color="tab:blue")
+        ax.plot([best["params"][name]], [100 * best["mean_class_acc"]], "*", ms=12, color="tab:red")
+        ax.plot([values[0]], [acc[0]], "s", ms=5, mfc="none", color="grey")
+        if min(values) > 0 and max(values) / min(values) > 3:
+            ax.set_xscale("log")
+        ax.set_xlabel(name)
+    fig.suptitle("CRF parameter search", fontsize=10)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def run(cfg: DictConfig, output_dir: Path) -> dict:
+    if not cfg.get("ckpt_path"):
+        raise ConfigError("ckpt_path must be set: python evaluate.py task=crf_search ckpt_path=CKPT ...")
+    search = cfg.crf.search
+    name = str(search.name)
+    if not name.replace("_", "").replace("-", "").isalnum():
+        raise ConfigError(f"crf.search.name must be a plain file name (letters, digits, _ or -), got {name!r}")
+    iterations = check_iterations(cfg.crf.iterations)
+    if iterations == 0:
+        raise ConfigError("crf.iterations=0 leaves the output unchanged; search at the iterations you will use")
+    ranges = check_ranges(search.ranges)
+    candidates({}, ranges, search.samples)  # checks crf.search.samples
+    net, meta = load_segmenter(cfg.ckpt_path, num_classes=NUM_CLASSES)
+    dataset = instantiate(cfg.data.dataset)
+    if not dataset.has_labels:
+        raise ConfigError(f"data={cfg.data.name} has no labels; task=crf_search scores against ground truth")
+    dataset = scene_split(dataset, meta, cfg.task.get("split"), cfg.ckpt_path)
+    indices = select_frames(dataset, int(search.per_scene), search.get("max_frames"))
+    if not indices:
+        raise ConfigError("no frames to search on")
+    frames = segment_frames(net, dataset, indices, meta["max_depth"], cfg.get("device", "cpu"))
+    start = crf_params(cfg.crf)
+    trials = random_search(lambda **p: instantiate(cfg.crf.refiner, **p), frames, start, ranges,
+                           int(search.samples), int(search.seed))
+    best = best_trial(trials)
+    note = (f"CRF parameters found by task=crf_search: post-CRF mean class accuracy {pct(best['mean_class_acc'])}% "
+            f"(start {pct(trials[0]['mean_class_acc'])}%)\n"
+            f"on {len(frames)} frame(s) of data={cfg.data.name} (split {cfg.task.get('split')}), "
+            f"{int(search.samples)} samples, I={iterations}, backend {cfg.crf.backend}, checkpoint {cfg.ckpt_path}.\n"
+            f"Use: python evaluate.py ... 'hydra.searchpath=[file://{output_dir.resolve()}]' crf={name}")
+    text = params_file_text(best["params"], iterations, note)
+    params_path = write_text_atomic(output_dir / "crf" / f"{name}.yaml", text)
+    copies = [str(params_path)]
+    if search.get("save_to"):
+        copies.append(str(write_text_atomic(Path(search.save_to), text)))
+    write_json_atomic(output_dir / "trials.json", trials)
+    figure = search_figure(trials, output_dir / "search.png")
+    report = {"checkpoint": str(cfg.ckpt_path), "data": cfg.data.name, "split": cfg.task.get("split"),
+              "frames": [f.name for f in frames], "iterations": iterations, "backend": str(cfg.crf.backend),
+              "samples": int(search.samples), "seed": int(search.seed), "ranges": {k: list(v) for k, v in
+                                                                                   search.ranges.items()},
+              "start": trials[0], "best": best,
+              "gain_over_start": best["mean_class_acc"] - trials[0]["mean_class_acc"],
+              "params_file": copies, "trials_file": "trials.json", "figure": figure.name}
+    write_json_atomic(output_dir / "report.json", report)
+    rows = [[label, t["trial"], *(f"{t['params'][p]:.3g}" for p in PARAMS), pct(t["overall_acc"]),
+             pct(t["mean_class_acc"]), pct(t["miou"])] for label, t in (("start", trials[0]), ("best", best))]
+    md = ["# CRF parameter search", "", note.replace("\n", " "), "",
+          markdown_table(["", "trial", *PARAMS, "overall acc", "mean class acc", "mIoU"], rows), "",
+          f"![search]({figure.name})"]
+    write_text_atomic(output_dir / "report.md", "\n".join(md) + "\n")
+    print(f"best of {len(trials)} trials: mean class acc {pct(best['mean_class_acc'])}% "
+          f"(start {pct(trials[0]['mean_class_acc'])}%), " +
+          ", ".join(f"{p}={best['params'][p]:.3g}" for p in PARAMS))
+    print(f"parameters: {params_path}  (load with 'hydra.searchpath=[file://{output_dir.resolve()}]' crf={name})")
+    return report

@@ -1,0 +1,209 @@
+"""CRF parameter search and backend comparison: the functions on synthetic frames, the tasks end to end."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from conftest import REPO
+from semmap.errors import ConfigError
+from semmap.refine import FastDenseCRF, PyDenseCRF
+from semmap.refine.search import PARAMS, candidates, check_ranges
+from semmap.refine.synthetic import coarse_probs
+from semmap.tasks.crf_compare import compare
+from semmap.tasks.crf_search import (SegmentedFrame, best_trial, params_file_text, random_search, score,
+                                     select_frames)
+
+DEFAULTS = {"gaussian_sxy": 3.0, "gaussian_compat": 3.0, "bilateral_sxy": 80.0, "bilateral_srgb": 13.0,
+            "bilateral_compat": 10.0}
+RANGES = {"gaussian_sxy": [1.0, 8.0], "gaussian_compat": [0.5, 8.0], "bilateral_sxy": [20.0, 160.0],
+          "bilateral_srgb": [3.0, 30.0], "bilateral_compat": [1.0, 15.0]}
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    """The machine is shared: one torch thread keeps these tests from spinning against the others."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def val_frames():
+    """Two frames of each of two synthetic scenes at 240x320, with unaries made from their ground truth."""
+    from semmap.data.synthetic import SyntheticScenes
+
+    dataset = SyntheticScenes(progress=False, image_size=(240, 320))
+    frames = []
+    for i in select_frames(dataset.select_scenes(dataset.scenes[-2:]), per_scene=2):
+        frame = dataset.select_scenes(dataset.scenes[-2:])[i]
+        rgb = (frame.rgb.permute(1, 2, 0) * 255).round().to(torch.uint8)
+        frames.append(SegmentedFrame(f"{frame.scene}/{frame.frame_id}", coarse_probs(frame.label, scale=8, seed=i)
+                                     .half(), rgb, frame.label))
+    return frames
+
+
+def make_fast(**params):
+    return FastDenseCRF(iterations=5, **params)
+
+
+def test_select_frames_takes_evenly_spaced_frames_per_scene(synthetic):
+    chosen = select_frames(synthetic, per_scene=2)
+    scenes = [synthetic.records[i].scene for i in chosen]
+    assert scenes == sorted(s for s in synthetic.scenes for _ in range(2))
+    assert [synthetic.records[i].frame_id for i in chosen[:2]] == ["15", "45"]  # middles of 60 frames in halves
+    assert len(select_frames(synthetic, per_scene=2, total=3)) == 3
+
+
+def test_candidates_start_with_the_given_parameters_and_stay_in_range():
+    ranges = check_ranges(RANGES)
+    trials = candidates(DEFAULTS, ranges, samples=40, seed=1)
+    assert len(trials) == 41 and trials[0] == DEFAULTS
+    for t in trials[1:]:
+        for name, (lo, hi) in ranges.items():
+            assert lo <= t[name] <= hi
+    # log-uniform: about half the draws fall below the geometric middle of each range
+    below = sum(t["bilateral_sxy"] < (20 * 160) ** 0.5 for t in trials[1:])
+    assert 10 <= below <= 30
+    assert candidates(DEFAULTS, ranges, 5, seed=1) == trials[:6]  # the seed fixes the draws
+    with pytest.raises(ConfigError, match="not a CRF parameter"):
+        check_ranges({"colour": [1, 2]})
+    with pytest.raises(ConfigError, match="low <= high"):
+        check_ranges({"bilateral_srgb": [5, 1]})
+    with pytest.raises(ConfigError, match="samples"):
+        candidates(DEFAULTS, ranges, 0)
+
+
+@pytest.mark.slow
+def test_search_improves_on_a_poor_start(val_frames):
+    poor = {**DEFAULTS, "bilateral_srgb": 120.0, "bilateral_compat": 15.0}  # blind to colour: smears over edges
+    trials = random_search(make_fast, val_frames, poor, RANGES, samples=6, seed=0, progress=False)
+    best = best_trial(trials)
+    assert trials[0]["start"] and trials[0]["params"] == poor
+    assert best["mean_class_acc"] == max(t["mean_class_acc"] for t in trials)
+    assert best["mean_class_acc"] > trials[0]["mean_class_acc"] + 0.01
+    assert len({round(t["mean_class_acc"], 6) for t in trials}) > 3  # the parameters really change the result
+
+
+@pytest.mark.slow
+def test_search_is_at_least_as_good_as_the_defaults_and_its_file_loads(val_frames, tmp_path):
+    trials = random_search(make_fast, val_frames, DEFAULTS, RANGES, samples=4, seed=3, progress=False)
+    best = best_trial(trials)
+    no_crf = score(FastDenseCRF(iterations=0), val_frames)
+    defaults = score(make_fast(**DEFAULTS), val_frames)
+    assert best["mean_class_acc"] >= defaults["mean_class_acc"] > no_crf["mean_class_acc"]
+    assert score(make_fast(**best["params"]), val_frames)["mean_class_acc"] == pytest.approx(best["mean_class_acc"])
+    # the winner as a crf config file: crf=<name> from a folder on Hydra's search path
+    (tmp_path / "crf").mkdir()
+    (tmp_path / "crf" / "found.yaml").write_text(params_file_text(best["params"], 5, "test"))
+    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+        cfg = compose(config_name="evaluate", overrides=[f"hydra.searchpath=[file://{tmp_path}]", "crf=found"])
+    for name in PARAMS:
+        assert cfg.crf[name] == pytest.approx(best["params"][name], rel=1e-5)
+    assert cfg.crf.backend == "fast" and cfg.crf.refiner.bilateral_srgb == cfg.crf.bilateral_srgb
+
+
+@pytest.mark.slow
+def test_compare_reports_agreement_time_and_gain_per_backend(val_frames):
+    refiners = {"pydensecrf": {I: PyDenseCRF(iterations=I) for I in (0, 2, 5)},
+                "fast": {I: FastDenseCRF(iterations=I) for I in (0, 2, 5)}}
+    report = compare(refiners, val_frames[:2], progress=False)
+    assert report["iterations"] == [0, 2, 5]
+    assert report["agreement"]["0"] == 1.0
+    assert min(report["agreement"].values()) >= 0.97
+    for backend in refiners:
+        assert report["acc_gain"][backend]["0"] == 0.0
+        assert report["acc_gain"][backend]["5"] > 0
+        assert all(ms > 0 for ms in report["ms"][backend].values())
+    assert abs(report["acc_gain"]["fast"]["5"] - report["acc_gain"]["pydensecrf"]["5"]) <= 0.005
+
+
+# --- the tasks end to end (a small network with random weights: the plumbing, files and errors) -----------
+
+def evaluate(*overrides: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}  # the machine is shared: no spinning threads
+    return subprocess.run([sys.executable, str(REPO / "evaluate.py"), *overrides], cwd=REPO, capture_output=True,
+                          text=True, timeout=600, env=env)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    from semmap.data.synthetic import SyntheticScenes
+    from semmap.models.builders import mobilenet_rgbd
+    from semmap.models.checkpoint import save_segmenter
+
+    scenes = SyntheticScenes(progress=False).scenes
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("ckpt") / "tiny.ckpt"
+    return save_segmenter(mobilenet_rgbd(width_mult=0.25), path, max_depth=10.0,
+                          splits={"train": scenes[:3], "val": scenes[3:4], "test": scenes[4:]})
+
+
+@pytest.mark.slow
+def test_crf_search_task_writes_trials_and_a_loadable_parameter_file(checkpoint, tmp_path):
+    out = tmp_path / "search"
+    run = evaluate("task=crf_search", f"ckpt_path={checkpoint}", f"output_dir={out}", "crf.search.samples=2",
+                   "data.image_size=[96,128]", "crf.iterations=2", f"crf.search.save_to={tmp_path}/mine.yaml")
+    assert run.returncode == 0, run.stderr
+    report = json.loads((out / "report.json").read_text())
+    trials = json.loads((out / "trials.json").read_text())
+    assert len(trials) == 3 and trials[0]["start"] and report["best"] in trials
+    assert len(report["frames"]) == 2 and all(f.startswith("scene0003_00/") for f in report["frames"])
+    assert (out / "search.png").stat().st_size > 5000
+    assert (tmp_path / "mine.yaml").read_text() == (out / "crf" / "searched.yaml").read_text()
+    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+        cfg = compose(config_name="evaluate", overrides=[f"hydra.searchpath=[file://{out}]", "crf=searched"])
+    assert cfg.crf.iterations == 2
+    assert cfg.crf.bilateral_srgb == pytest.approx(report["best"]["params"]["bilateral_srgb"], rel=1e-5)
+
+
+@pytest.mark.slow
+def test_crf_compare_task_report(checkpoint, tmp_path):
+    run = evaluate("task=crf_compare", f"ckpt_path={checkpoint}", f"output_dir={tmp_path}", "task.frames=2",
+                   "task.iterations=[0,1,3]", "data.image_size=[96,128]")
+    assert run.returncode == 0, run.stderr
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert set(report["agreement"]) == {"0", "1", "3"}
+    assert set(report["ms"]) == set(report["acc_gain"]) == {"pydensecrf", "fast"}
+    assert set(report["ms"]["fast"]) == {"0", "1", "3"} and report["acc_gain"]["fast"]["0"] == 0.0
+    assert min(report["agreement"].values()) >= 0.97
+    assert (tmp_path / "compare.png").stat().st_size > 5000
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["task=crf_compare"], "ckpt_path must be set"),
+    (["task=crf_compare", "crf.iterations=7"], "crf.iterations must be a whole number in 0..5"),
+    (["task=crf_search", "crf.backend=nope"], "crf.nope"),
+])
+def test_task_mistakes_are_one_line_errors(overrides, message, checkpoint, tmp_path):
+    ckpt = [] if overrides == ["task=crf_compare"] else [f"ckpt_path={checkpoint}"]
+    run = evaluate(*overrides, *ckpt, f"output_dir={tmp_path}", "data.image_size=[48,64]")
+    assert run.returncode == 2, run.stderr
+    assert message in run.stderr and "Traceback" not in run.stderr
+
+
+@pytest.mark.parametrize("task, overrides, message", [
+    ("crf_compare", ["task.iterations=[0,9]"], "crf.iterations must be a whole number in 0..5"),
+    ("crf_search", ["crf.search.ranges.bilateral_srgb=[9,2]"], "low <= high"),
+    ("crf_search", ["crf.iterations=0"], "crf.iterations=0 leaves the output unchanged"),
+    ("crf_search", ["crf.search.samples=0"], "crf.search.samples"),
+    ("crf_search", ["crf.search.name=../x"], "plain file name"),
+])
+def test_task_config_mistakes_are_config_errors(task, overrides, message, checkpoint, tmp_path):
+    from omegaconf import OmegaConf
+
+    from semmap.tasks import crf_compare, crf_search
+
+    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+        cfg = compose(config_name="evaluate", overrides=[f"task={task}", f"ckpt_path={checkpoint}",
+                                                         "output_dir=unused", *overrides])
+    OmegaConf.resolve(cfg)
+    with pytest.raises(ConfigError, match=message):
+        (crf_search if task == "crf_search" else crf_compare).run(cfg, tmp_path)
