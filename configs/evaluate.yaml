@@ -3,6 +3,8 @@ defaults:
   - data: synthetic
   - poses: gt          # gt | file (poses.path=...) | orb
   - crf: default       # dense CRF refinement: crf.backend=fast|pydensecrf crf.iterations=0..5
+  - labels: gt         # task=maps label source: gt | gt_noisy | files (labels.path=...) | segmenter (ckpt_path=...)
+  - map: default       # task=maps map builders: map.methods, map.resolutions, r / c / s
   - task: inspect
   - _self_
 

@@ -87,15 +87,19 @@ class FileLabels:
 
     name = "files"
 
-    def __init__(self, path: str | Path, num_classes: int = NUM_CLASSES, atol: float = 1e-3):
-        if path is None:
-            raise ConfigError("labels=files needs labels.path=DIR (per-frame .npy probabilities or .png labels)")
-        self.root = Path(path)
-        if not self.root.is_dir():
-            raise DataError(self.root, "labels folder not found")
+    def __init__(self, path: str | Path | None, num_classes: int = NUM_CLASSES, atol: float = 1e-3):
+        self.root = None if path is None else Path(path)
         self.num_classes, self.atol = int(num_classes), float(atol)
 
+    def check(self) -> None:
+        """Refuse an unset or missing folder (called before any map is built)."""
+        if self.root is None:
+            raise ConfigError("labels=files needs labels.path=DIR (per-frame .npy probabilities or .png labels)")
+        if not self.root.is_dir():
+            raise DataError(self.root, "labels folder not found")
+
     def find(self, frame: RGBDFrame) -> Path:
+        self.check()
         for folder in (self.root / frame.scene, self.root):
             for ext in (".npy", ".png"):
                 candidate = folder / f"{frame.frame_id}{ext}"

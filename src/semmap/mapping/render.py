@@ -17,7 +17,7 @@ def render_index(centres_w: Tensor, K: Tensor, T_wc: Tensor, height: int, width:
 
     centres_w (N,3) world metres; T_wc (4,4) the camera's pose; half_size 0 draws each element into the one
     pixel its centre projects to (points), > 0 draws the square [c - half_size, c + half_size] seen at the
-    centre's depth (a voxel of side 2 * half_size: about res * f / z pixels wide). The nearest element wins.
+    depth of its face towards the camera (a voxel of side 2 * half_size). The nearest centre wins.
     """
     device = centres_w.device
     T_cw = torch.linalg.inv(T_wc.to(torch.float64))
@@ -29,8 +29,9 @@ def render_index(centres_w: Tensor, K: Tensor, T_wc: Tensor, height: int, width:
     front = z > near
     u = fx * p[:, 0] / z.clamp_min(near) + cx
     v = fy * p[:, 1] / z.clamp_min(near) + cy
-    ru = (half_size * fx / z.clamp_min(near)) if half_size > 0 else torch.zeros_like(z)
-    rv = (half_size * fy / z.clamp_min(near)) if half_size > 0 else torch.zeros_like(z)
+    z_front = (z - half_size).clamp_min(near)  # the face towards the camera, the widest part of the voxel's image
+    ru = (half_size * fx / z_front) if half_size > 0 else torch.zeros_like(z)
+    rv = (half_size * fy / z_front) if half_size > 0 else torch.zeros_like(z)
     u0 = torch.ceil(u - ru - 0.5)  # pixel centres (integers) inside [u - ru, u + ru]; at least the nearest one
     u1 = torch.floor(u + ru - 0.5) + 1
     v0 = torch.ceil(v - rv - 0.5)

@@ -50,7 +50,9 @@ class SingleViewMap:
     def nbytes(self) -> int:
         return sum(t.numel() * t.element_size() for parts in self._parts.values() for t in parts)
 
-    def labelled_points(self) -> dict[str, Tensor]:
+    half_size = 0.0  # drawn as points
+
+    def elements(self) -> dict[str, Tensor]:
         """positions (N,3), label (N,) int64, confidence (N,), colour (N,3) in [0,1]."""
         a = self.arrays()
         return {"centres": a["points"], "label": a["label"].long(), "confidence": a["confidence"].float(),

@@ -83,21 +83,26 @@ class VoxelMap:
         Occupancy: each voxel of the scan is updated once (miss along rays, hit at end points, hit wins).
         Labels: the mean probability vector of the scan's labelled points in a voxel is one measurement.
         """
-        points = points.to(self.device)
-        keys = scan_keys(origin.to(self.device), points, self.resolution, self.max_range, ray_start)
+        keys = scan_keys(origin.to(self.device), points.to(self.device), self.resolution, self.max_range, ray_start)
+        self.apply(keys, probs, rgb, labelled)
+        return keys
+
+    def apply(self, keys: ScanKeys, probs: Tensor | None = None, rgb: Tensor | None = None,
+              labelled: Tensor | None = None) -> None:
+        """The updates of one scan whose voxels scan_keys computed (maps of one resolution can share them)."""
         free = self._voxels(keys.free)
         occ = self._voxels(keys.occupied)
         self.logodds[free] = self.occupancy.update(self.logodds[free], hit=False)
         self.logodds[occ] = self.occupancy.update(self.logodds[occ], hit=True)
         self.scans += 1
         if probs is None or not occ.numel():
-            return keys
+            return
         use = keys.point_voxel >= 0
         if labelled is not None:
             use &= labelled.to(self.device)
         group = keys.point_voxel[use]
         if not group.numel():
-            return keys
+            return
         present, group = torch.unique(group, return_inverse=True)
         K = present.numel()
         probs = probs.to(self.device)[use].to(torch.float32)
@@ -112,7 +117,6 @@ class VoxelMap:
             seen = self.hits[slots].to(torch.float32)
             self.colour[slots] = (self.colour[slots] * seen[:, None] + colour) / (seen + count)[:, None]
         self.hits[slots] += count.to(torch.int32)
-        return keys
 
     # -- queries -----------------------------------------------------------------------------------------------
     def occupied_mask(self) -> Tensor:
@@ -134,7 +138,12 @@ class VoxelMap:
         keep = self.occupancy.occupied(self.logodds[voxels])
         return voxels[keep], slots[keep]
 
-    def labelled_voxels(self) -> dict[str, Tensor]:
+    @property
+    def half_size(self) -> float:
+        """Half a voxel side: drawn as squares of the voxel's projected size."""
+        return self.resolution / 2
+
+    def elements(self) -> dict[str, Tensor]:
         """Occupied labelled voxels: centres (M,3) float64, label (M,), confidence (M,), colour (M,3) in [0,1]."""
         voxels, slots = self.semantic_occupied()
         state = {k: v[slots] for k, v in self.sem_state.items()}

@@ -1,0 +1,4 @@
+# labels=gt: the ground truth as one-hot probabilities (an oracle that isolates the map builder)
+name: gt
+source:
+  _target_: semmap.mapping.labels.GroundTruthLabels

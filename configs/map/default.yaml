@@ -1,0 +1,54 @@
+# Map building for task=maps. The seed's trade-off parameters: rescale r and crop c of the prediction grid,
+# keyframe skip s (one inference frame in every s keyframes); width w is the segmenter checkpoint's and CRF
+# iterations I is crf.iterations.
+methods: [single_view, multi_view, bayes, max]   # bayes and max are built at every resolution
+resolutions: [0.02, 0.04, 0.08]                  # metres
+rescale: 1.0          # r: the prediction grid is the (cropped) frame resized by r
+crop: 1.0             # c: the central fraction c of each side of the frame is segmented
+skip: 1               # s: one inference frame in every s keyframes
+keyframe_every: 2     # poses=gt|file: every n-th frame with a pose is a keyframe (poses=orb: the tracker's)
+min_depth: 0.1        # metres; pixels with depth outside [min_depth, max_depth] are left out and counted
+max_depth: ${data.max_depth}
+max_range: -1.0       # OctoMap's maxrange for the voxel maps (m): longer rays only clear free space; -1 = none
+max_jump_m: 0.5       # a pose that moves more than this per frame from the last accepted one ...
+max_jump_deg: 30.0    # ... or turns more than this is a teleport: the frame is skipped and counted
+occupancy:
+  _target_: semmap.mapping.occupancy.OccupancyModel
+  prob_hit: 0.7
+  prob_miss: 0.4
+  clamp_min: 0.12
+  clamp_max: 0.97
+  occupancy_threshold: 0.5
+# Free-space ray casting: every ray whole, exactly as OctoMap's insertPointCloud (coherence: null), or
+# skipping the stretches of rays that neighbouring rays of the frame cross (CoherentRays; benchmarks/
+# bench_mapping.py measures its agreement with OctoMap).
+coherence:
+  _target_: semmap.geometry.voxels.CoherentRays
+  strides: [8, 4, 2]
+  window: 1.5
+  margin: 1.0
+  flat_skip: 0.5
+  finest_tail: 1.0
+builders:
+  single_view:
+    _target_: semmap.mapping.single_view.SingleViewMap
+    keep_probs: true
+  multi_view:
+    _target_: semmap.mapping.multi_view.MultiViewMap
+    floor: 1.0e-6
+  bayes:
+    _target_: semmap.mapping.voxel_map.VoxelMap
+    _partial_: true          # the task passes each resolution
+    fusion:
+      _target_: semmap.mapping.fusion.BayesFusion
+      floor: 1.0e-4
+    occupancy: ${map.occupancy}
+    max_range: ${map.max_range}
+  max:
+    _target_: semmap.mapping.voxel_map.VoxelMap
+    _partial_: true
+    fusion:
+      _target_: semmap.mapping.fusion.MaxFusion
+      decay: 0.9
+    occupancy: ${map.occupancy}
+    max_range: ${map.max_range}
