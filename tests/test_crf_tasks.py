@@ -13,7 +13,7 @@ from hydra import compose, initialize_config_dir
 
 from conftest import REPO
 from semmap.errors import ConfigError
-from semmap.refine import FastDenseCRF, PyDenseCRF
+from semmap.refine import FastDenseCRF, PyDenseCRF, labels
 from semmap.refine.search import PARAMS, candidates, check_ranges
 from semmap.refine.synthetic import coarse_probs
 from semmap.tasks.crf_compare import compare
@@ -207,3 +207,59 @@ def test_task_config_mistakes_are_config_errors(task, overrides, message, checkp
     OmegaConf.resolve(cfg)
     with pytest.raises(ConfigError, match=message):
         (crf_search if task == "crf_search" else crf_compare).run(cfg, tmp_path)
+
+
+# --- task=segmentation with the CRF: pre_crf / post_crf, the Table 1 shape, the Fig. 1 figure -------------
+
+def segmentation_cfg(checkpoint, out, *overrides):
+    from omegaconf import OmegaConf
+
+    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+        cfg = compose(config_name="evaluate", overrides=["task=segmentation", f"ckpt_path={checkpoint}",
+                                                         f"output_dir={out}", "data.image_size=[96,128]",
+                                                         "data.every_n=20", "task.split=val", *overrides])
+    OmegaConf.resolve(cfg)
+    out.mkdir(parents=True, exist_ok=True)
+    return cfg
+
+
+@pytest.mark.slow
+def test_segmentation_task_reports_pre_and_post_crf(checkpoint, tmp_path):
+    from semmap.data.synthetic import SyntheticScenes
+    from semmap.evaluation.segmentation import confusion_matrix, metrics_from_confusion
+    from semmap.models.checkpoint import load_segmenter
+    from semmap.tasks import segmentation
+    from semmap.tasks.crf_search import segment_frames
+
+    out = tmp_path / "seg"
+    report = segmentation.run(segmentation_cfg(checkpoint, out, "crf.iterations=3", "crf.bilateral_srgb=5",
+                                               "task.examples=2"), out)
+    saved = json.loads((out / "report.json").read_text())
+    for block in ("pre_crf", "post_crf"):
+        assert {"overall_acc", "mean_class_acc", "miou"} <= set(saved[block])
+    assert saved["crf"] == "FastDenseCRF, I=3" and saved["overall_acc"] == saved["pre_crf"]["overall_acc"]
+    # the post-CRF block is the metrics of the refined labels of the same frames, recomputed here
+    net, meta = load_segmenter(checkpoint)
+    dataset = SyntheticScenes(progress=False, image_size=(96, 128), every_n=20).select_scenes(["scene0003_00"])
+    frames = segment_frames(net, dataset, list(range(len(dataset))), meta["max_depth"], progress=False)
+    crf = FastDenseCRF(iterations=3, bilateral_srgb=5)
+    cm = sum(confusion_matrix(labels(crf(f.probs.float() / f.probs.float().sum(0), f.rgb)), f.label) for f in frames)
+    assert saved["post_crf"]["overall_acc"] == pytest.approx(metrics_from_confusion(cm)["overall_acc"], abs=2e-3)
+    md = (out / "report.md").read_text()
+    assert "| Pre-CRF |" in md and "| Post-CRF |" in md and "crf_examples.png" in md
+    assert (out / "crf_examples.png").stat().st_size > 10_000 and report["crf_examples"] == "crf_examples.png"
+
+
+@pytest.mark.slow
+def test_segmentation_task_crf_options(checkpoint, tmp_path):
+    from semmap.tasks import segmentation
+
+    zero = segmentation.run(segmentation_cfg(checkpoint, tmp_path / "a", "crf.iterations=0", "task.examples=0"),
+                            tmp_path / "a")
+    assert zero["pre_crf"] == zero["post_crf"]
+    ref = segmentation.run(segmentation_cfg(checkpoint, tmp_path / "b", "crf.backend=pydensecrf", "crf.iterations=1",
+                                            "task.examples=0"), tmp_path / "b")
+    assert ref["crf"] == "PyDenseCRF, I=1" and "post_crf" in ref
+    none = segmentation.run(segmentation_cfg(checkpoint, tmp_path / "c", "task.refine=null", "task.examples=0"),
+                            tmp_path / "c")
+    assert "post_crf" not in none and "pre_crf" not in none

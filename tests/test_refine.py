@@ -49,7 +49,7 @@ def test_mean_field_matches_pydensecrf_on_arbitrary_features(dim):
         crf.setUnaryEnergy(np.ascontiguousarray(unary))
         crf.addPairwiseEnergy(features, compat=weight)
         expected = np.asarray(crf.inference(iterations))
-        q = mean_field(-torch.from_numpy(unary.T.copy()), [(kernel, weight)], iterations)
+        q = mean_field(torch.from_numpy(np.exp(-unary.T)), [(kernel, weight)], iterations)
         np.testing.assert_allclose(q.numpy().T, expected, atol=2e-5)
 
 

@@ -43,20 +43,25 @@ def check_probs(probs) -> Tensor:
     if not probs.is_floating_point():
         raise SemmapError(f"CRF input must be floating-point probabilities, got {probs.dtype}")
     probs = probs.to(torch.float32)
-    finite = torch.isfinite(probs)
-    if not bool(finite.all()):
-        y, x = (~finite).any(0).nonzero()[0].tolist()
-        raise SemmapError(f"CRF input holds NaN or infinite values (first at pixel y={y}, x={x}); "
-                          "the network's logits are not finite")
-    if float(probs.min()) < -SUM_TOLERANCE or float(probs.max()) > 1 + SUM_TOLERANCE:
-        raise SemmapError(f"CRF input is not probabilities: values range {float(probs.min()):.4g}.."
-                          f"{float(probs.max()):.4g}, outside [0,1] (pass softmax(logits), not logits)")
-    error = (probs.sum(0) - 1).abs()
+    total = probs.sum(0)  # NaN or inf anywhere shows in its pixel's sum: one pass for both checks
+    error = (total - 1).abs_()
     worst = float(error.max())
-    if worst > SUM_TOLERANCE:
+    if not worst <= SUM_TOLERANCE:  # also True for NaN
+        finite = torch.isfinite(total)
+        if not bool(finite.all()):
+            y, x = (~finite).nonzero()[0].tolist()
+            raise SemmapError(f"CRF input holds NaN or infinite values (first at pixel y={y}, x={x}); "
+                              "the network's logits are not finite")
+        lo, hi = (float(v) for v in torch.aminmax(probs))
+        if lo < -SUM_TOLERANCE or hi > 1 + SUM_TOLERANCE:
+            raise SemmapError(f"CRF input is not probabilities: values range {lo:.4g}..{hi:.4g}, outside [0,1] "
+                              "(pass softmax(logits), not logits)")
         y, x = divmod(int(error.argmax()), probs.shape[2])
         raise SemmapError(f"CRF input probabilities do not sum to one over the classes (off by {worst:.4g} at "
                           f"pixel y={y}, x={x}); pass softmax(logits) over the class axis")
+    lo = float(probs.min())
+    if lo < -SUM_TOLERANCE:  # sums of one can still hide negative values
+        raise SemmapError(f"CRF input is not probabilities: it holds negative values (down to {lo:.4g})")
     return probs
 
 

@@ -30,15 +30,18 @@ def normalise_exp(energy: Tensor) -> Tensor:
     return energy.div_(total)
 
 
-def mean_field(log_probs: Tensor, kernels: list[tuple[DenseKernel, float]], iterations: int) -> Tensor:
-    """Q = softmax(-U), then I times Q = softmax(-U + sum_k w_k K~_k Q), with -U = log_probs (N,C) -> Q (N,C).
+def mean_field(probs: Tensor, kernels: list[tuple[DenseKernel, float]], iterations: int) -> Tensor:
+    """Q = softmax(-U), then I times Q = softmax(-U + sum_k w_k K~_k Q), with U = -log(probs) (N,C) -> Q (N,C).
 
     This is pydensecrf's DenseCRF::inference with Potts compatibilities: kernel k's message is w_k K~_k Q
-    (its filter includes the pixel itself), and each iteration updates all pixels at once.
+    (its filter includes the pixel itself), and each iteration updates all pixels at once. probs are clipped to
+    [1e-5, 1] first, as pydensecrf.utils.unary_from_softmax does (so Q0 = the clipped probs, renormalised).
     """
-    q = normalise_exp(log_probs.clone())
-    if not kernels:
+    clipped = probs.clamp(UNARY_CLIP, 1.0)
+    q = clipped / (clipped @ torch.ones(clipped.shape[1], 1, dtype=clipped.dtype, device=clipped.device))
+    if not kernels or not iterations:
         return q
+    log_probs = clipped.log_()
     messages = Messages(kernels)
     for _ in range(iterations):
         q = normalise_exp(messages(q).add_(log_probs))
@@ -96,6 +99,5 @@ class FastDenseCRF:
         if self.bilateral_compat > 0:
             features = bilateral_features(rgb.to(self.device), self.bilateral_sxy, self.bilateral_srgb)
             kernels.append((dense_kernel(features), self.bilateral_compat))
-        log_probs = probs.to(self.device).reshape(C, -1).t().contiguous().clamp_(UNARY_CLIP, 1.0).log_()
-        q = mean_field(log_probs, kernels, self.iterations)
+        q = mean_field(probs.to(self.device).reshape(C, -1).t().contiguous(), kernels, self.iterations)
         return q.t().reshape(C, H, W).to(probs.device)

@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from semmap.refine.lattice import Lattice, blur, build_lattice, slice_, splat
+from semmap.refine.lattice import Lattice, blur, build_lattice, slice_, splat, splat_weights
 
 
 def spatial_features(height: int, width: int, sxy: float, device=None) -> Tensor:
@@ -31,7 +31,7 @@ class DenseKernel:
 
     lattice: Lattice
     norm: Tensor  # (N,) 1 / sqrt(K 1 + 1e-20)
-    splat_weights: Tensor  # (N*(d+1),) barycentric weight * norm, in the lattice's splat order
+    splat_weights: Tensor  # (N*(d+1),) barycentric weight * norm, as splat() takes them
 
     def lattice_values(self, q: Tensor) -> Tensor:
         """Splat of norm * q (N,C), blurred: (M+1,C)."""
@@ -50,10 +50,10 @@ class DenseKernel:
 def dense_kernel(features: Tensor) -> DenseKernel:
     """The normalised kernel over points with features (N,d), already divided by the kernel widths."""
     lattice = build_lattice(features)
-    ones = torch.ones(features.shape[0], 1, dtype=torch.float32, device=features.device)
-    norm = (slice_(lattice, blur(lattice, splat(lattice, ones)))[:, 0] + 1e-20).rsqrt()
-    scaled = (lattice.weights * norm[:, None]).reshape(-1)[lattice.splat_order]
-    return DenseKernel(lattice, norm, scaled)
+    # splat of ones: each lattice point's total barycentric weight
+    ones = torch.bincount(lattice.offsets.reshape(-1), lattice.weights.reshape(-1), minlength=lattice.num_points + 1)
+    norm = (slice_(lattice, blur(lattice, ones.to(torch.float32)[:, None]))[:, 0] + 1e-20).rsqrt()
+    return DenseKernel(lattice, norm, splat_weights(lattice, norm))
 
 
 class Messages:

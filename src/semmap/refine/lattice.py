@@ -26,10 +26,10 @@ _MAX_CODE = 2**62
 class Lattice:
     """The lattice of N points with d features and M lattice points; index 0 is an empty point (value 0).
 
-    offsets (N,d+1) long in 1..M, weights (N,d+1) float: simplex vertices and barycentric weights per point.
+    offsets (N,d+1) int32 in 1..M, weights (N,d+1) float: simplex vertices and barycentric weights per point.
     neighbours (d+1,2,M+1) long in 0..M: the two neighbours of each lattice point along each axis (0 = none).
-    splat_order (N*(d+1),) long: the entries of offsets.flatten() grouped by lattice point; splat_points the
-    point (0..N-1) of each; splat_bags (M+1,) long: where each lattice point's group starts.
+    splat_order (N*(d+1),) int32: the entries of offsets.flatten() grouped by lattice point; splat_points (int32)
+    the point of each; splat_bags (M+1,) int32: where each lattice point's group starts.
     """
 
     offsets: Tensor
@@ -84,13 +84,13 @@ def simplices(features: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     rem0 = v * (d + 1)
     diff = elevated - rem0
     # rank[i] = #{j > i: diff_j > diff_i} + #{j < i: diff_j >= diff_i}  (pydensecrf's order for ties)
-    rank = torch.zeros(d + 1, N, device=dev)
+    rank = torch.zeros(d + 1, N, dtype=torch.int8, device=dev)
     for a in range(d):
         for b in range(a + 1, d + 1):
-            c = (diff[a] < diff[b]).to(torch.float32)
+            c = diff[a] < diff[b]
             rank[a] += c
-            rank[b] += 1.0 - c
-    rank += v.sum(0)
+            rank[b] += ~c
+    rank = rank.to(torch.float32) + v.sum(0)
     shift = ((rank < 0).to(torch.float32) - (rank >= d + 1).to(torch.float32)) * (d + 1)
     rank += shift
     rem0 += shift
@@ -125,7 +125,7 @@ def build_lattice(features: Tensor) -> Lattice:
     s_codes, s_inverse = _unique(base * (d + 1) ** d + rank_code)  # one code per distinct simplex
     S = s_codes.shape[0]
     rep = torch.empty(S, dtype=torch.int64, device=dev).scatter_(0, s_inverse, torch.arange(N, device=dev))
-    s_base, s_rank = base[rep], irank[:d, rep]  # (S,), (d,S)
+    s_base, s_rank = base.index_select(0, rep), irank[:d].index_select(1, rep)  # (S,), (d,S)
     # vertex r: k_i = rem0_i + canonical[r, rank_i], canonical[r, k] = r - (d+1) [k > d - r]
     total = int(stride.sum())
     vertex = torch.empty(S, d + 1, dtype=torch.int64, device=dev)
@@ -134,7 +134,8 @@ def build_lattice(features: Tensor) -> Lattice:
         vertex[:, r] = s_base + r * total - (d + 1) * wrapped
     codes, v_inverse = _unique(vertex.reshape(-1))
     M = codes.shape[0]
-    offsets = (v_inverse.view(S, d + 1)[s_inverse] + 1).contiguous()  # (N,d+1), 1-based
+    vertex_point = (v_inverse.view(S, d + 1) + 1).to(torch.int32)  # (S,d+1), 1-based
+    offsets = vertex_point[s_inverse]  # (N,d+1)
     neighbours = torch.zeros(d + 1, 2, M + 1, dtype=torch.int64, device=dev)
     for axis in range(d + 1):
         step = total - ((d + 1) * strides[axis] if axis < d else 0)
@@ -142,18 +143,23 @@ def build_lattice(features: Tensor) -> Lattice:
             pos = torch.searchsorted(codes, code).clamp_(max=M - 1)
             neighbours[axis, side, 1:] = torch.where(codes[pos] == code, pos + 1, 0)
     flat = offsets.reshape(-1)
-    order = torch.sort(flat.to(torch.int32), stable=True).indices.long()
-    bags = torch.zeros(M + 1, dtype=torch.int64, device=dev)
+    order = torch.sort(flat, stable=True).indices.to(torch.int32)
+    bags = torch.zeros(M + 1, dtype=torch.int32, device=dev)
     bags[1:] = torch.bincount(flat, minlength=M + 1)[:-1].cumsum(0)
-    return Lattice(offsets, weights.t().contiguous(), neighbours, order,
-                   torch.div(order, d + 1, rounding_mode="floor"), bags)
+    return Lattice(offsets, weights.t().contiguous(), neighbours, order, torch.div(order, d + 1, rounding_mode="floor"),
+                   bags)
+
+
+def splat_weights(lattice: Lattice, scale: Tensor | None = None) -> Tensor:
+    """Per-entry weights (N*(d+1),) in splat order: barycentric weight (times scale (N,) if given)."""
+    w = lattice.weights if scale is None else lattice.weights * scale[:, None]
+    return w.reshape(-1)[lattice.splat_order.long()]
 
 
 def splat(lattice: Lattice, values: Tensor, weights: Tensor | None = None) -> Tensor:
-    """values (N,C) -> lattice values (M+1,C), row 0 zero. weights: per-entry weights in splat order, default the
-    barycentric ones (pass lattice.weights.reshape(-1)[lattice.splat_order] * per-point scales to fold those in)."""
+    """values (N,C) -> lattice values (M+1,C), row 0 zero. weights: from splat_weights (default unscaled)."""
     if weights is None:
-        weights = lattice.weights.reshape(-1)[lattice.splat_order]
+        weights = splat_weights(lattice)
     return F.embedding_bag(lattice.splat_points, values, lattice.splat_bags, mode="sum", per_sample_weights=weights)
 
 

@@ -27,6 +27,8 @@ from semmap.evaluation.report import html_figure, html_page, html_paragraph, htm
 from semmap.evaluation.segmentation import confusion_matrix, summary_block
 from semmap.models.checkpoint import load_segmenter
 from semmap.models.inference import predict_logits
+from semmap.refine import FastDenseCRF, PyDenseCRF
+from semmap.tasks.crf_report import crf_blocks, crf_examples_figure, table1
 from semmap.utils.io import write_json_atomic, write_text_atomic
 
 log = logging.getLogger(__name__)
@@ -108,6 +110,8 @@ def evaluate_frames(net: nn.Module, dataset: RGBDDataset, *, max_depth: float, r
         if i in keep:
             result.examples.append({"title": f"{frame.scene} / {frame.frame_id}", "rgb": to_uint8(frame.rgb),
                                     "label": frame.label.numpy(), "preds": {k: v.numpy() for k, v in preds.items()}})
+            if refine is not None:  # for the CRF figure (crf_report.crf_examples_figure)
+                result.examples[-1]["probs"] = probs
         result.frames += 1
     return result
 
@@ -147,13 +151,13 @@ def model_label(meta: dict) -> str:
 
 
 def segmentation_report(evaluation: FrameEvaluation, net: nn.Module, meta: dict, **extra) -> dict:
-    """report.json's content: the final labels' metrics (refined when a refiner ran) and the run's facts."""
+    """report.json's content: the network's metrics and the run's facts; with a refiner (the dense CRF) also
+    the pre_crf and post_crf blocks (overall_acc, mean_class_acc, miou, class_acc, class_iou)."""
     params, mb = model_size(net)
-    final = evaluation.refined if evaluation.refined is not None else evaluation.confusion
-    report = {**extra, "arch": meta["arch"], "model": model_label(meta), **summary_block(final),
+    report = {**extra, "arch": meta["arch"], "model": model_label(meta), **summary_block(evaluation.confusion),
               "frames": evaluation.frames, "ms_per_frame": evaluation.ms_per_frame, "params": params, "model_mb": mb}
     if evaluation.refined is not None:
-        report["network"] = {k: v for k, v in summary_block(evaluation.confusion).items()}
+        report.update(crf_blocks(evaluation.confusion, evaluation.refined))
         report["refine_ms_per_frame"] = evaluation.refine_ms_per_frame
     return report
 
@@ -175,6 +179,14 @@ def write_pages(report: dict, output_dir: Path, figure: str | None) -> None:
     if figure:
         md += ["", f"![examples]({figure})"]
         blocks.append(html_figure(figure, "colour, ground truth, prediction, overlay"))
+    if "post_crf" in report:  # the dense CRF: the paper's Table 1 shape and its Fig. 1
+        split = report.get("split") or "all frames"
+        headers, rows = table1([(f"{report['model']}, {split}", report)])
+        md += ["", f"## Dense CRF ({report.get('crf', '')})", "", markdown_table(headers, rows)]
+        blocks.append(html_table(headers, rows, f"Dense CRF ({report.get('crf', '')})"))
+        if report.get("crf_examples"):
+            md += ["", f"![CRF examples]({report['crf_examples']})"]
+            blocks.append(html_figure(report["crf_examples"], "colour, ground truth, pre-CRF, CRF I=3, CRF I=5"))
     write_text_atomic(output_dir / "report.md", "\n".join(md) + "\n")
     write_text_atomic(output_dir / "report.html", html_page(title, blocks))
 
@@ -198,7 +210,8 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
         log.warning("the model was trained with depth normalised over 0..%g m; using that, not data.max_depth=%g",
                     meta["max_depth"], cfg.data.max_depth)
     torch.set_num_threads(int(cfg.task.get("threads") or torch.get_num_threads()))
-    evaluation = evaluate_frames(net, dataset, max_depth=meta["max_depth"], refine=build_refine(cfg),
+    refine = build_refine(cfg)
+    evaluation = evaluate_frames(net, dataset, max_depth=meta["max_depth"], refine=refine,
                                  device=cfg.get("device", "cpu"), examples=int(cfg.task.examples))
     report = segmentation_report(evaluation, net, meta, checkpoint=str(cfg.ckpt_path), data=cfg.data.name,
                                  split=cfg.task.get("split"), scenes=scenes,
@@ -207,10 +220,18 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     if evaluation.examples:
         figure = segmentation_examples(evaluation.examples, output_dir / "examples.png").name
         report["examples"] = figure
+    if evaluation.refined is not None and isinstance(refine, (FastDenseCRF, PyDenseCRF)):
+        report["crf"] = f"{type(refine).__name__}, I={refine.iterations}"
+        if evaluation.examples:
+            refiners = {f"CRF I={i}": instantiate(cfg.task.refine, iterations=i) for i in (3, 5)}
+            report["crf_examples"] = crf_examples_figure(evaluation.examples, refiners,
+                                                         output_dir / "crf_examples.png").name
     write_json_atomic(output_dir / "report.json", report)
     write_pages(report, output_dir, figure)
     print(f"{report['model']}: overall acc {pct(report['overall_acc'])}%  mean class acc "
           f"{pct(report['mean_class_acc'])}%  mIoU {pct(report['miou'])}%  ({report['frames']} frames, "
           f"{num(report['ms_per_frame'])} ms/frame)")
+    if "post_crf" in report:
+        print(markdown_table(*table1([(f"{report['model']}, {report.get('split') or 'all frames'}", report)])))
     print(f"report: {output_dir / 'report.json'}, {output_dir / 'report.html'}")
     return report

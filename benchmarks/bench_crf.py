@@ -1,0 +1,113 @@
+"""Dense CRF at 640x480 with 21 labels: ms for I = 0, 1, 3, 5 of pydensecrf and the fast backend, in one run.
+
+The frame is a real NYUv2 frame (../shared/data) with unaries made from its ground truth (coarse, blurred and
+corrupted near edges), or a synthetic frame where the shared data is absent. Times are medians (and minima) of
+repeated calls on a warm refiner (the fast backend keeps its spatial kernel per image size; its first call,
+which builds it, is reported as `fast_cold_ms`). The fast backend is timed with torch's threads and with one
+thread, and on the GPU when there is one. Agreement: pixels with the same refined label as pydensecrf's.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from pathlib import Path
+
+import torch
+
+from semmap.refine import FastDenseCRF, PyDenseCRF, labels
+from semmap.refine.synthetic import coarse_probs
+
+ITERATIONS = (0, 1, 3, 5)
+REPEATS = 5
+GOAL_MS = 300.0
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "nyudv2_multitask_refinenet"
+
+
+def load_frame():
+    if SHARED.is_dir():
+        from semmap.data.nyu import NYUDataset
+
+        frame, source = NYUDataset(SHARED)[0], "NYUv2 frame (real), unaries from its ground truth"
+    else:
+        from semmap.data.synthetic import SyntheticScenes
+
+        frame, source = SyntheticScenes(progress=False)[0], "synthetic frame, unaries from its ground truth"
+    rgb = (frame.rgb.permute(1, 2, 0) * 255).round().to(torch.uint8).contiguous()
+    return coarse_probs(frame.label, seed=0), rgb, frame.label, f"{source}: {frame.scene}/{frame.frame_id}"
+
+
+def timed(refine, probs, rgb, sync=None) -> tuple[float, float, torch.Tensor]:
+    """(median ms, min ms, refined probs) over REPEATS calls after one warm-up call."""
+    out = refine(probs, rgb)
+    times = []
+    for _ in range(REPEATS):
+        if sync:
+            sync()
+        start = time.perf_counter()
+        out = refine(probs, rgb)
+        if sync:
+            sync()
+        times.append(1000 * (time.perf_counter() - start))
+    return statistics.median(times), min(times), out
+
+
+def accuracy(pred, label) -> float:
+    keep = label > 0
+    return float((pred == label)[keep].float().mean())
+
+
+def run() -> dict:
+    probs, rgb, label, source = load_frame()
+    threads = torch.get_num_threads()
+    base_acc = accuracy(labels(probs), label)
+    result = {"frame": source, "image_size": list(rgb.shape[:2]), "labels": probs.shape[0], "threads": threads,
+              "iterations": list(ITERATIONS), "repeats": REPEATS, "ms": {}, "ms_min": {}, "agreement": {},
+              "acc_gain": {"pydensecrf": {}, "fast": {}}}
+    ms = {"pydensecrf": {}, "fast": {}, "fast_1thread": {}}
+    ms_min = {k: {} for k in ms}
+    cold = FastDenseCRF(iterations=5)
+    start = time.perf_counter()
+    cold(probs, rgb)
+    result["fast_cold_ms"] = 1000 * (time.perf_counter() - start)
+    for I in ITERATIONS:
+        ms["pydensecrf"][I], ms_min["pydensecrf"][I], ref = timed(PyDenseCRF(iterations=I), probs, rgb)
+        ms["fast"][I], ms_min["fast"][I], fast = timed(FastDenseCRF(iterations=I), probs, rgb)
+        torch.set_num_threads(1)
+        try:
+            ms["fast_1thread"][I], ms_min["fast_1thread"][I], _ = timed(FastDenseCRF(iterations=I), probs, rgb)
+        finally:
+            torch.set_num_threads(threads)
+        lr, lf = labels(ref), labels(fast)
+        result["agreement"][I] = float((lr == lf).float().mean())
+        result["acc_gain"]["pydensecrf"][I] = accuracy(lr, label) - base_acc
+        result["acc_gain"]["fast"][I] = accuracy(lf, label) - base_acc
+    if torch.cuda.is_available():
+        ms["fast_cuda"], ms_min["fast_cuda"] = {}, {}
+        gpu_probs, gpu_rgb = probs.cuda(), rgb.cuda()
+        for I in ITERATIONS:
+            ms["fast_cuda"][I], ms_min["fast_cuda"][I], out = timed(FastDenseCRF(iterations=I, device="cuda"),
+                                                                   gpu_probs, gpu_rgb, torch.cuda.synchronize)
+        result["cuda_device"] = torch.cuda.get_device_name()
+        result["agreement_cuda_I5"] = float((labels(out.cpu()) == labels(ref)).float().mean())
+    result["ms"], result["ms_min"] = ms, ms_min
+    speedup = {I: ms["pydensecrf"][I] / ms["fast"][I] for I in ITERATIONS if I > 0}
+    result["speedup_fast_vs_pydensecrf"] = speedup
+    fast5 = ms["fast"][5]
+    result["goal_fast_I5_under_300ms"] = fast5 < GOAL_MS
+    summary = [f"{source}, {rgb.shape[1]}x{rgb.shape[0]}, {probs.shape[0]} labels, torch threads {threads}",
+               "ms (median of %d)  I: " % REPEATS + "  ".join(f"{I:>7d}" for I in ITERATIONS)]
+    for name, by_i in ms.items():
+        summary.append(f"  {name:>14s}: " + "  ".join(f"{by_i[I]:7.1f}" for I in ITERATIONS))
+    summary.append("  agreement     : " + "  ".join(f"{100 * result['agreement'][I]:6.2f}%" for I in ITERATIONS))
+    summary.append("  acc gain pts  : pydensecrf " + " ".join(f"{100 * v:+.2f}" for v in
+                                                               result["acc_gain"]["pydensecrf"].values())
+                   + " | fast " + " ".join(f"{100 * v:+.2f}" for v in result["acc_gain"]["fast"].values()))
+    summary.append(f"fast at I=5: {fast5:.0f} ms ({'under' if fast5 < GOAL_MS else 'NOT under'} the {GOAL_MS:.0f} ms "
+                   f"goal), {speedup[5]:.2f}x pydensecrf; first call (builds the spatial kernel) "
+                   f"{result['fast_cold_ms']:.0f} ms")
+    if "fast_cuda" in ms:
+        summary.append(f"fast on {result['cuda_device']}: I=5 {ms['fast_cuda'][5]:.1f} ms, "
+                       f"agreement with pydensecrf {100 * result['agreement_cuda_I5']:.2f}%")
+    result["summary"] = summary
+    return result
