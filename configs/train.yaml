@@ -48,6 +48,7 @@ module:
   scheduler_interval: step
   class_weighting: true  # per-class loss inversely proportional to class frequency in the training split
   log_images: 4          # validation frames shown as TensorBoard panels
+  channels_last: true    # NHWC memory format (faster convolutions)
 
 callbacks:
   checkpoint:            # best by validation mean per-class accuracy (the paper's criterion)

@@ -6,7 +6,7 @@ devices: 1
 num_nodes: 1
 strategy: auto
 precision: 32-true
-max_steps: 300               # iterations (batches); the paper: 85000 (w=0.5) / 165000 (w=1.0) at batch 32
+max_steps: 200               # iterations (batches); the paper: 85000 (w=0.5) / 165000 (w=1.0) at batch 32
 max_epochs: -1
 val_check_interval: 100      # validate (and checkpoint) every this many iterations
 check_val_every_n_epoch: null

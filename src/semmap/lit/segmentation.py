@@ -33,7 +33,8 @@ class SegmentationModule(L.LightningModule):
 
     def __init__(self, net: nn.Module, optimizer: Callable, scheduler: Callable | None = None, *,
                  num_classes: int = NUM_CLASSES, max_depth: float = 10.0, image_size=None, aux_weight: float = 0.4,
-                 scheduler_interval: str = "step", class_weighting: bool = True, log_images: int = 4):
+                 scheduler_interval: str = "step", class_weighting: bool = True, log_images: int = 4,
+                 channels_last: bool = True):
         super().__init__()
         if num_classes != NUM_CLASSES:
             raise ConfigError(f"num_classes must be {NUM_CLASSES} (the 20 ScanNet classes + unlabelled), got {num_classes}")
@@ -43,7 +44,8 @@ class SegmentationModule(L.LightningModule):
         self.save_hyperparameters({"num_classes": int(num_classes), "max_depth": float(max_depth),
                                    "image_size": image_size, "aux_weight": float(aux_weight),
                                    "scheduler_interval": str(scheduler_interval),
-                                   "class_weighting": bool(class_weighting), "log_images": int(log_images)})
+                                   "class_weighting": bool(class_weighting), "log_images": int(log_images),
+                                   "channels_last": bool(channels_last)})
         self.net = net
         self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
         self.register_buffer("class_weights", torch.ones(num_classes))
@@ -55,6 +57,8 @@ class SegmentationModule(L.LightningModule):
 
     # -- setup ---------------------------------------------------------------------------------
     def setup(self, stage: str) -> None:
+        if self.hparams.channels_last:  # NHWC: faster convolutions on CPU (oneDNN) and on tensor cores
+            self.net.to(memory_format=torch.channels_last)
         datamodule = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
         if stage == "fit" and self.hparams.class_weighting and datamodule is not None:
             weights = inverse_frequency_weights(datamodule.class_frequencies())
@@ -67,8 +71,11 @@ class SegmentationModule(L.LightningModule):
         logits = F.interpolate(logits, size=label.shape[-2:], mode="bilinear", align_corners=False)
         return weighted_cross_entropy(logits, label, self.class_weights)
 
+    def _input(self, rgbd: Tensor) -> Tensor:
+        return rgbd.contiguous(memory_format=torch.channels_last) if self.hparams.channels_last else rgbd
+
     def training_step(self, batch: dict, batch_idx: int) -> Tensor:
-        outputs = self.net.forward_train(batch["rgbd"])
+        outputs = self.net.forward_train(self._input(batch["rgbd"]))
         loss = main = self._loss(outputs["out"], batch["label"])
         if "aux" in outputs and self.hparams.aux_weight > 0:
             aux = self._loss(outputs["aux"], batch["label"])
@@ -81,7 +88,7 @@ class SegmentationModule(L.LightningModule):
 
     # -- validation and test -------------------------------------------------------------------
     def _eval_step(self, batch: dict, batch_idx: int, confusion: MulticlassConfusionMatrix, prefix: str) -> None:
-        logits = predict_logits(self.net, batch["rgbd"])
+        logits = predict_logits(self.net, self._input(batch["rgbd"]))
         label = batch["label"]
         pred = logits[:, 1:].argmax(dim=1) + 1
         confusion.update(pred, label)

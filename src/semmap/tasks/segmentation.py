@@ -83,7 +83,7 @@ def evaluate_frames(net: nn.Module, dataset: RGBDDataset, *, max_depth: float, r
     result = FrameEvaluation(torch.zeros(NUM_CLASSES, NUM_CLASSES, dtype=torch.int64),
                              torch.zeros(NUM_CLASSES, NUM_CLASSES, dtype=torch.int64) if refine else None)
     keep = {round(i * (n - 1) / max(examples - 1, 1)) for i in range(examples)} if examples and n else set()
-    net = net.to(device).eval()
+    net = net.to(device).eval().to(memory_format=torch.channels_last)  # NHWC: faster convolutions
     for i in tqdm(range(n), desc="segmenting", disable=not progress, unit="frame"):
         frame = dataset[i]
         if frame.label is None:
@@ -91,6 +91,7 @@ def evaluate_frames(net: nn.Module, dataset: RGBDDataset, *, max_depth: float, r
         if not bool(torch.isfinite(frame.depth).all()):
             raise DataError(frame_source(dataset, i), "depth holds non-finite values (NaN or inf)")
         rgbd = normalize_rgbd(frame.rgb, frame.depth, max_depth)[None].to(device)
+        rgbd = rgbd.contiguous(memory_format=torch.channels_last)
         start = time.perf_counter()
         logits = predict_logits(net, rgbd)[0]
         if logits.is_cuda:
