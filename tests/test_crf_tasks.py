@@ -178,18 +178,18 @@ def test_crf_compare_task_report(checkpoint, tmp_path):
 
 
 @pytest.mark.parametrize("overrides, message", [
-    (["task=crf_compare"], "ckpt_path must be set"),
     (["task=crf_compare", "crf.iterations=7"], "crf.iterations must be a whole number in 0..5"),
     (["task=crf_search", "crf.backend=nope"], "crf.nope"),
 ])
 def test_task_mistakes_are_one_line_errors(overrides, message, checkpoint, tmp_path):
-    ckpt = [] if overrides == ["task=crf_compare"] else [f"ckpt_path={checkpoint}"]
-    run = evaluate(*overrides, *ckpt, f"output_dir={tmp_path}", "data.image_size=[48,64]")
+    run = evaluate(*overrides, f"ckpt_path={checkpoint}", f"output_dir={tmp_path}", "data.image_size=[48,64]")
     assert run.returncode == 2, run.stderr
     assert message in run.stderr and "Traceback" not in run.stderr
 
 
 @pytest.mark.parametrize("task, overrides, message", [
+    ("crf_compare", ["ckpt_path=null"], "ckpt_path must be set"),
+    ("crf_search", ["ckpt_path=null"], "ckpt_path must be set"),
     ("crf_compare", ["task.iterations=[0,9]"], "crf.iterations must be a whole number in 0..5"),
     ("crf_search", ["crf.search.ranges.bilateral_srgb=[9,2]"], "low <= high"),
     ("crf_search", ["crf.iterations=0"], "crf.iterations=0 leaves the output unchanged"),
@@ -204,6 +204,7 @@ def test_task_config_mistakes_are_config_errors(task, overrides, message, checkp
     with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
         cfg = compose(config_name="evaluate", overrides=[f"task={task}", f"ckpt_path={checkpoint}",
                                                          "output_dir=unused", *overrides])
+    assert "ckpt_path=null" in overrides or cfg.ckpt_path == str(checkpoint)
     OmegaConf.resolve(cfg)
     with pytest.raises(ConfigError, match=message):
         (crf_search if task == "crf_search" else crf_compare).run(cfg, tmp_path)
