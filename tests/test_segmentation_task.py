@@ -1,0 +1,146 @@
+"""The frame loop of task=segmentation (with its refine seam), model comparison, and the search summary."""
+
+import json
+import math
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from semmap.errors import ConfigError, DataError
+from semmap.models import mobilenet_rgbd, pspnet_mobilenet_v2, save_segmenter
+from semmap.tasks.search import loguniform, summarize
+from semmap.tasks.segmentation import evaluate_frames, select_split
+
+from test_train import compose_cfg, run_cli
+
+
+class Frames:
+    """A few frames of a real dataset, optionally with one frame's depth corrupted."""
+
+    def __init__(self, dataset, indices, corrupt=None):
+        self.dataset, self.indices, self.corrupt = dataset, list(indices), corrupt
+        self.records = [dataset.records[i] for i in self.indices]
+
+    def __len__(self):
+        return len(self.indices)
+
+    def __getitem__(self, i):
+        frame = self.dataset[self.indices[i]]
+        if i == self.corrupt:
+            depth = frame.depth.clone()
+            depth[0, 10, 10] = float("nan")
+            frame = frame.with_(depth=depth)
+        return frame
+
+
+@pytest.fixture(scope="module")
+def net():
+    torch.manual_seed(0)
+    return mobilenet_rgbd(width_mult=0.25).eval()
+
+
+def test_refine_seam_scores_network_and_refined_labels(net, synthetic):
+    frames = Frames(synthetic, [0, 100, 200])
+    seen = []
+
+    def oracle(probs, rgb):  # a refiner that knows the truth: refined accuracy must be 100%
+        seen.append((tuple(probs.shape), rgb.dtype, rgb.shape))
+        assert torch.allclose(probs.sum(0), torch.ones(()), atol=1e-5) and probs[0].max() == 0
+        label = synthetic[frames.indices[len(seen) - 1]].label
+        return torch.nn.functional.one_hot(label, 21).permute(2, 0, 1).float()
+
+    result = evaluate_frames(net, frames, max_depth=10.0, refine=oracle, examples=2, progress=False)
+    assert seen == [((21, 480, 640), "uint8", (480, 640, 3))] * 3
+    labelled = sum(int((synthetic[i].label > 0).sum()) for i in frames.indices)
+    assert int(result.confusion.sum()) == int(result.refined.sum()) == labelled
+    assert int(result.refined.diagonal().sum()) == labelled  # every labelled pixel right after refinement
+    assert result.confusion.diagonal().sum() < labelled and result.confusion[:, 0].sum() == 0
+    assert result.frames == 3 and len(result.examples) == 2 and set(result.examples[0]["preds"]) == {"network", "refined"}
+    assert len(result.ms_net) == 3 and result.ms_per_frame > 0 and result.refine_ms_per_frame >= 0
+    plain = evaluate_frames(net, frames, max_depth=10.0, progress=False)
+    assert torch.equal(plain.confusion, result.confusion) and plain.refined is None
+
+
+def test_non_finite_depth_and_unlabelled_frames_are_clear_errors(net, synthetic, seven_scenes):
+    with pytest.raises(DataError, match=r"scene0000_00.*depth.*non-finite"):
+        evaluate_frames(net, Frames(synthetic, [0, 1], corrupt=1), max_depth=10.0, progress=False)
+    with pytest.raises(DataError, match="has no labels"):
+        evaluate_frames(net, Frames(seven_scenes, [0]), max_depth=10.0, progress=False)
+
+
+def test_split_selection(synthetic):
+    meta = {"splits": {"train": ["scene0000_00"], "val": ["scene0003_00"], "test": ["scene0004_00"]}}
+    frames, scenes = select_split(synthetic, meta, "test", "m.ckpt")
+    assert scenes == ["scene0004_00"] and len(frames) == 60
+    assert select_split(synthetic, meta, None, "m.ckpt")[0] is synthetic
+    with pytest.raises(DataError, match="m.ckpt: records no val split"):
+        select_split(synthetic, {"splits": {}}, "val", "m.ckpt")
+    with pytest.raises(ConfigError, match="not in this dataset"):
+        select_split(synthetic, {"splits": {"test": ["elsewhere"]}}, "test", "m.ckpt")
+
+
+def test_compare_models_writes_the_papers_table(tmp_path, synthetic):
+    from semmap.tasks import compare_models
+
+    torch.manual_seed(0)
+    splits = {"train": ["scene0000_00"], "val": ["scene0003_00"], "test": ["scene0004_00"]}
+    a = save_segmenter(mobilenet_rgbd(width_mult=0.25), tmp_path / "a.ckpt", max_depth=10.0, splits=splits)
+    b = save_segmenter(pspnet_mobilenet_v2(), tmp_path / "b.ckpt", max_depth=10.0, splits=splits)
+    out = tmp_path / "cmp"
+    out.mkdir()
+    cfg = compose_cfg("evaluate", ["task=compare_models", f"ckpt_paths=[{a},{b}]", "data.every_n=20",
+                                   "data.image_size=[120,160]"], out)
+    compare_models.run(cfg, out)
+    report = json.loads((out / "report.json").read_text())
+    assert [m["arch"] for m in report["models"]] == ["mobilenet_rgbd", "pspnet_mobilenet_v2"]
+    assert report["scenes"] == ["scene0004_00"] and report["frames"] == 3
+    for row in report["models"]:
+        assert 0 <= row["pixel_acc"] <= 1 and 0 <= row["miou"] <= 1 and row["ms_per_image"] > 0
+    assert report["models"][1]["size_mb"] == pytest.approx(
+        sum(t.numel() * 4 for t in list(pspnet_mobilenet_v2().parameters()) + list(pspnet_mobilenet_v2().buffers())
+            if t.dtype == torch.float32) / 2 ** 20, rel=0.01)
+    md = (out / "report.md").read_text()
+    assert "| Model name | Pixel Acc.(%) | Mean IoU(%) |" in md and "mobilenet_rgbd w=0.25 RGB-D" in md
+    assert (out / "comparison.png").stat().st_size > 5000 and "<table>" in (out / "report.html").read_text()
+
+
+def test_loguniform_is_reproducible_and_in_range():
+    values = [loguniform([1e-4, 1e-2], 0, t, "lr") for t in range(10)]
+    assert all(1e-4 <= v <= 1e-2 for v in values) and len(set(values)) == 10
+    assert values == [loguniform([1e-4, 1e-2], 0, t, "lr") for t in range(10)]
+    assert loguniform([1e-4, 1e-2], 0, 0, "lr") != loguniform([1e-4, 1e-2], 0, 0, "weight_decay")
+    logs = [math.log10(v) for v in values]
+    assert max(logs) - min(logs) > 0.8  # spread over the decades, not clustered
+    with pytest.raises(ValueError):
+        loguniform([0, 1], 0, 0, "lr")
+
+
+def test_search_summary_table_and_best_setting(tmp_path):
+    for job, (lr, wd, score) in enumerate([(1e-3, 1e-5, 0.20), (3e-3, 1e-4, 0.31), (1e-2, 1e-6, None)]):
+        folder = tmp_path / str(job)
+        folder.mkdir()
+        OmegaConf.save(OmegaConf.create({"search": {"trial": job}, "optimizer": {"lr": lr, "weight_decay": wd}}),
+                       folder / "config.yaml")
+        if score is not None:
+            (folder / "report.json").write_text(json.dumps({"best_val_mean_class_acc": score}))
+    summary = summarize(tmp_path)
+    assert summary["best"]["job"] == 1 and summary["best_overrides"] == "optimizer.lr=0.003 optimizer.weight_decay=0.0001"
+    assert summary["trials"][2]["status"].startswith("no report")
+    md = (tmp_path / "search_summary.md").read_text()
+    assert "| 1 | 1 | 0.003 | 0.0001 | 31.00 | best |" in md and (tmp_path / "search_summary.png").is_file()
+
+
+@pytest.mark.slow
+def test_hparams_search_multirun_writes_the_summary(tmp_path, synthetic):
+    out = tmp_path / "search"
+    result = run_cli("train.py", ["hparams_search=random_lr_wd", "search.trial=range(0,2)", "data.every_n=20",
+                                  "data.image_size=[60,80]", "datamodule.crop_size=[48,48]", "datamodule.num_workers=0",
+                                  "datamodule.batch_size=4", "trainer.max_steps=2", "trainer.val_check_interval=2",
+                                  "trainer.enable_progress_bar=false", "task.test=false", f"output_dir={out}"])
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads((out / "search_summary.json").read_text())
+    assert [t["job"] for t in summary["trials"]] == [0, 1] and summary["best"] is not None
+    lrs = [t["lr"] for t in summary["trials"]]
+    assert lrs == [loguniform([1e-4, 1e-2], 0, t, "lr") for t in (0, 1)]
+    assert (out / "search_summary.md").is_file()
