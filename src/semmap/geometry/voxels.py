@@ -76,7 +76,7 @@ class VoxelHashTable:
     def _alloc(self, bits: int) -> None:
         self.bits = bits
         self.slot_code = torch.full((1 << bits,), EMPTY, dtype=torch.int64, device=self.device)
-        self.slot_index = torch.full((1 << bits,), -1, dtype=torch.int64, device=self.device)
+        self.slot_index = torch.full((1 << bits,), -1, dtype=torch.int32, device=self.device)
 
     def __len__(self) -> int:
         return int(self.codes.numel())
@@ -86,7 +86,7 @@ class VoxelHashTable:
         return 1 << self.bits
 
     def nbytes(self) -> int:
-        return self.slot_code.numel() * 8 + self.slot_index.numel() * 8 + self.codes.numel() * 8
+        return self.slot_code.numel() * 8 + self.slot_index.numel() * 4 + self.codes.numel() * 8
 
     def _probe(self, codes: Tensor, insert: bool, given: Tensor | None = None) -> Tensor:
         """Indices (N,) of unique codes; new codes get fresh indices when insert (or `given` ones), else -1."""
@@ -101,7 +101,7 @@ class VoxelHashTable:
             here = self.slot_code[slot]
             done = here == want
             if done.any():
-                out[pending[done]] = self.slot_index[slot[done]]
+                out[pending[done]] = self.slot_index[slot[done]].long()
             empty = here == EMPTY
             if insert:
                 if empty.any():
@@ -112,7 +112,7 @@ class VoxelHashTable:
                     won_slot = claim_slot[won]
                     fresh = torch.arange(n, n + won_slot.numel(), device=self.device) if given is None else \
                         given[pending[e_idx[won]]]
-                    self.slot_index[won_slot] = fresh
+                    self.slot_index[won_slot] = fresh.to(torch.int32)
                     out[pending[e_idx[won]]] = fresh
                     new_codes.append(claim_code[won])
                     n += won_slot.numel()
@@ -522,7 +522,8 @@ def ray_keys_reference(origin, end, resolution: float) -> list[tuple[int, int, i
         return []
     ray = [tuple(k_o)]
     direction = (np.asarray(end, np.float32) - np.asarray(origin, np.float32)).astype(np.float32)
-    length = np.float32(np.linalg.norm(direction.astype(np.float32)))
+    squares = direction * direction  # octomath: the squared norm summed in float, its root in double
+    length = np.float32(math.sqrt(float(np.float32(np.float32(squares[0] + squares[1]) + squares[2]))))
     direction = (direction / length).astype(np.float32).astype(np.float64)
     step, t_max, t_delta = [0, 0, 0], [0.0] * 3, [0.0] * 3
     current = list(k_o)

@@ -32,10 +32,10 @@ def render_index(centres_w: Tensor, K: Tensor, T_wc: Tensor, height: int, width:
     z_front = (z - half_size).clamp_min(near)  # the face towards the camera, the widest part of the voxel's image
     ru = (half_size * fx / z_front) if half_size > 0 else torch.zeros_like(z)
     rv = (half_size * fy / z_front) if half_size > 0 else torch.zeros_like(z)
-    u0 = torch.ceil(u - ru - 0.5)  # pixel centres (integers) inside [u - ru, u + ru]; at least the nearest one
-    u1 = torch.floor(u + ru - 0.5) + 1
-    v0 = torch.ceil(v - rv - 0.5)
-    v1 = torch.floor(v + rv - 0.5) + 1
+    u0 = torch.ceil(u - ru)  # the pixel centres (integers) inside [u - ru, u + ru]; at least the nearest one
+    u1 = torch.floor(u + ru) + 1
+    v0 = torch.ceil(v - rv)
+    v1 = torch.floor(v + rv) + 1
     nearest_u, nearest_v = torch.round(u), torch.round(v)
     u0, u1 = torch.where(u1 <= u0, nearest_u, u0), torch.where(u1 <= u0, nearest_u + 1, u1)
     v0, v1 = torch.where(v1 <= v0, nearest_v, v0), torch.where(v1 <= v0, nearest_v + 1, v1)

@@ -333,15 +333,20 @@ def scene_view(dataset, scene: str):
 
 
 def run(cfg: DictConfig, output_dir: Path) -> dict:
+    if cfg.task.get("threads"):
+        torch.set_num_threads(int(cfg.task.threads))
+    method_keys(list(cfg.map.methods), [float(r) for r in cfg.map.resolutions])  # bad names fail before loading
+    return build_and_evaluate(cfg, instantiate(cfg.data.dataset), Path(output_dir))
+
+
+def build_and_evaluate(cfg: DictConfig, dataset, output_dir: Path) -> dict:
+    """The body of task=maps on a ready dataset (anything with scenes, select_scenes, has_labels, frames)."""
     cfg_map, cfg_task = cfg.map, cfg.task
-    if cfg_task.get("threads"):
-        torch.set_num_threads(int(cfg_task.threads))
     resolutions = [float(r) for r in cfg_map.resolutions]
     for r in resolutions:
         if not r > 0:
             raise ConfigError(f"map.resolutions must be positive, got {r}")
     keys = method_keys(list(cfg_map.methods), resolutions)
-    dataset = instantiate(cfg.data.dataset)
     if not dataset.has_labels:
         raise ConfigError(f"data={cfg.data.name} has no ground-truth labels: task=maps evaluates against them")
     scenes = list(cfg_task.scenes) if cfg_task.get("scenes") else dataset.scenes
@@ -452,6 +457,8 @@ def assemble_report(cfg, keys, per_scene, totals, frames, label_source) -> dict:
             block["bytes_disk"] = sum(b["bytes_disk"] for b in blocks)
         block["ms_per_frame"] = mean_of([b["ms_per_frame"] for b in blocks])
         if count_key == "voxels":
+            block["known_voxels"] = sum(b["known_voxels"] for b in blocks)
+            block["labelled_voxels"] = sum(b["labelled_voxels"] for b in blocks)
             block["octree"] = {k: sum(b["octree"][k] for b in blocks) for k in ("leaves", "nodes", "bytes")}
             block["bytes_per_occupied_voxel"] = block["bytes"] / max(1, block["voxels"])
         if key == "multi_view":
