@@ -17,13 +17,12 @@ _SAFE_EXP = 60.0  # below this largest energy, exp(E - max E) is safe for every 
 def normalise_exp(energy: Tensor) -> Tensor:
     """Softmax over classes of energy (N,C), in place: exp(E - s) / sum exp(E - s).
 
-    s is the global maximum when that is safe: each pixel's best energy is >= log(1/C) (its unary part, the
-    log of probabilities summing to one, has a term >= log(1/C); messages are >= 0), so no pixel underflows
-    while max E <= 60. Otherwise the per-pixel maximum, as pydensecrf's expAndNormalize does.
+    Each pixel's best energy is >= log(1/C) (its unary part, the log of clipped probabilities summing to at
+    least one, has a term >= log(1/C); messages are >= 0), so while every energy is <= 60 plain exp(E) neither
+    overflows nor underflows (s = 0). Otherwise s is the per-pixel maximum, as in pydensecrf's expAndNormalize.
     """
-    top = float(energy.max())
-    if top <= _SAFE_EXP:
-        energy.sub_(max(top, 0.0)).exp_()
+    if float(energy.max()) <= _SAFE_EXP:
+        energy.exp_()
     else:
         energy.sub_(energy.amax(1, keepdim=True)).exp_()
     total = energy @ torch.ones(energy.shape[1], 1, dtype=energy.dtype, device=energy.device)

@@ -43,8 +43,7 @@ class DenseKernel:
 
     def apply(self, q: Tensor, weight: float) -> Tensor:
         """weight * K~ q for q (N,C) -> (N,C): the message of a Potts term with this weight."""
-        return F.embedding_bag(self.lattice.offsets, self.lattice_values(q), mode="sum",
-                               per_sample_weights=self.slice_weights(weight))
+        return Messages([(self, weight)])(q)
 
 
 def dense_kernel(features: Tensor) -> DenseKernel:
@@ -68,9 +67,12 @@ class Messages:
             offsets.append(kernel.lattice.offsets + start)
             weights.append(kernel.slice_weights(weight))
             start += kernel.lattice.num_points + 1
-        self.offsets = torch.cat(offsets, 1)
-        self.weights = torch.cat(weights, 1)
+        offsets = torch.cat(offsets, 1)
+        self.index = offsets.reshape(-1)  # flat, with explicit bag starts: faster than a 2-D input
+        self.bags = torch.arange(0, offsets.numel() + 1, offsets.shape[1], dtype=offsets.dtype, device=offsets.device)
+        self.weights = torch.cat(weights, 1).reshape(-1)
 
     def __call__(self, q: Tensor) -> Tensor:
         table = torch.cat([kernel.lattice_values(q) for kernel in self.kernels], 0)
-        return F.embedding_bag(self.offsets, table, mode="sum", per_sample_weights=self.weights)
+        return F.embedding_bag(self.index, table, self.bags, mode="sum", per_sample_weights=self.weights,
+                               include_last_offset=True)

@@ -178,7 +178,10 @@ def slice_(lattice: Lattice, values: Tensor, scale: Tensor | None = None) -> Ten
     weights = lattice.weights * lattice.alpha
     if scale is not None:
         weights = weights * scale[:, None]
-    return F.embedding_bag(lattice.offsets, values, mode="sum", per_sample_weights=weights)
+    N, k = lattice.offsets.shape
+    bags = torch.arange(0, N * k + 1, k, dtype=lattice.offsets.dtype, device=values.device)
+    return F.embedding_bag(lattice.offsets.reshape(-1), values, bags, mode="sum", per_sample_weights=weights.reshape(-1),
+                           include_last_offset=True)
 
 
 def gaussian_filter(lattice: Lattice, values: Tensor) -> Tensor:

@@ -156,14 +156,19 @@ def params_file_text(params: dict, iterations: int, note: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def search_figure(trials: list[dict], path: Path) -> Path:
+def search_figure(trials: list[dict], path: Path, no_crf: float | None = None) -> Path:
     """Mean class accuracy of every trial, and against each parameter (log scale); start and best marked."""
+    from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
+
     best = best_trial(trials)
-    fig, axes = plt.subplots(1, len(PARAMS) + 1, figsize=(3.0 * (len(PARAMS) + 1), 3.0), squeeze=False)
+    fig, axes = plt.subplots(2, 3, figsize=(11, 6.2))
+    axes = axes.reshape(1, -1)
     acc = [100 * t["mean_class_acc"] for t in trials]
     ax = axes[0, 0]
     ax.plot(range(len(trials)), acc, "o", ms=3, color="tab:blue")
     ax.axhline(acc[0], color="grey", ls="--", lw=1, label="start (trial 0)")
+    if no_crf is not None:
+        ax.axhline(100 * no_crf, color="black", ls=":", lw=1, label="no CRF (I=0)")
     ax.plot([best["trial"]], [100 * best["mean_class_acc"]], "*", ms=12, color="tab:red", label="best")
     ax.set_xlabel("trial")
     ax.set_ylabel("post-CRF mean class accuracy (%)")
@@ -175,6 +180,9 @@ def search_figure(trials: list[dict], path: Path) -> Path:
         ax.plot([values[0]], [acc[0]], "s", ms=5, mfc="none", color="grey")
         if min(values) > 0 and max(values) / min(values) > 3:
             ax.set_xscale("log")
+            ax.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+            ax.xaxis.set_major_formatter(ScalarFormatter())
+            ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel(name)
     fig.suptitle("CRF parameter search", fontsize=10)
     fig.tight_layout()
@@ -206,6 +214,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     trials = random_search(lambda **p: instantiate(cfg.crf.refiner, **p), frames, start, ranges,
                            int(search.samples), int(search.seed))
     best = best_trial(trials)
+    no_crf = score(instantiate(cfg.crf.refiner, iterations=0), frames)
     note = (f"CRF parameters found by task=crf_search: post-CRF mean class accuracy {pct(best['mean_class_acc'])}% "
             f"(start {pct(trials[0]['mean_class_acc'])}%)\n"
             f"on {len(frames)} frame(s) of data={cfg.data.name} (split {cfg.task.get('split')}), "
@@ -217,17 +226,19 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     if search.get("save_to"):
         copies.append(str(write_text_atomic(Path(search.save_to), text)))
     write_json_atomic(output_dir / "trials.json", trials)
-    figure = search_figure(trials, output_dir / "search.png")
+    figure = search_figure(trials, output_dir / "search.png", no_crf["mean_class_acc"])
     report = {"checkpoint": str(cfg.ckpt_path), "data": cfg.data.name, "split": cfg.task.get("split"),
               "frames": [f.name for f in frames], "iterations": iterations, "backend": str(cfg.crf.backend),
               "samples": int(search.samples), "seed": int(search.seed), "ranges": {k: list(v) for k, v in
                                                                                    search.ranges.items()},
-              "start": trials[0], "best": best,
+              "no_crf": no_crf, "start": trials[0], "best": best,
               "gain_over_start": best["mean_class_acc"] - trials[0]["mean_class_acc"],
               "params_file": copies, "trials_file": "trials.json", "figure": figure.name}
     write_json_atomic(output_dir / "report.json", report)
-    rows = [[label, t["trial"], *(f"{t['params'][p]:.3g}" for p in PARAMS), pct(t["overall_acc"]),
-             pct(t["mean_class_acc"]), pct(t["miou"])] for label, t in (("start", trials[0]), ("best", best))]
+    rows = [["no CRF (I=0)", "", *("" for _ in PARAMS), pct(no_crf["overall_acc"]), pct(no_crf["mean_class_acc"]),
+             pct(no_crf["miou"])]]
+    rows += [[label, t["trial"], *(f"{t['params'][p]:.3g}" for p in PARAMS), pct(t["overall_acc"]),
+              pct(t["mean_class_acc"]), pct(t["miou"])] for label, t in (("start", trials[0]), ("best", best))]
     md = ["# CRF parameter search", "", note.replace("\n", " "), "",
           markdown_table(["", "trial", *PARAMS, "overall acc", "mean class acc", "mIoU"], rows), "",
           f"![search]({figure.name})"]
