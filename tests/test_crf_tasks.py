@@ -264,3 +264,19 @@ def test_segmentation_task_crf_options(checkpoint, tmp_path):
     none = segmentation.run(segmentation_cfg(checkpoint, tmp_path / "c", "task.refine=null", "task.examples=0"),
                             tmp_path / "c")
     assert "post_crf" not in none and "pre_crf" not in none
+    # the Table 1 of several runs (one per model and split)
+    from semmap.errors import DataError
+    from semmap.tasks import crf_table
+
+    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+        cfg = compose(config_name="evaluate", overrides=[
+            "task=crf_table", f"reports=[{tmp_path / 'a' / 'report.json'},{tmp_path / 'b' / 'report.json'}]"])
+    table = crf_table.run(cfg, tmp_path / "t")
+    assert [c["crf"] for c in table["columns"]] == ["FastDenseCRF, I=0", "PyDenseCRF, I=1"]
+    assert table["columns"][1]["post_crf"]["overall_acc"] == ref["post_crf"]["overall_acc"]
+    md = (tmp_path / "t" / "report.md").read_text()
+    assert md.count("| Pre-CRF |") == 1 and md.count(" / ") >= 4
+    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+        cfg = compose(config_name="evaluate", overrides=["task=crf_table", f"reports=[{tmp_path / 'c' / 'report.json'}]"])
+    with pytest.raises(DataError, match="no pre_crf"):
+        crf_table.run(cfg, tmp_path / "t2")
