@@ -18,6 +18,8 @@ $(STAMP): pyproject.toml
 
 demo: install
 	$(PY) evaluate.py task=inspect data=synthetic output_dir=$(DEMO_DIR)/inspect
+	$(PY) train.py experiment=mobilenet_rgbd_w05 output_dir=$(DEMO_DIR)/train
+	$(PY) evaluate.py task=segmentation ckpt_path=$(DEMO_DIR)/train/checkpoints/last.ckpt task.split=test output_dir=$(DEMO_DIR)/segmentation
 
 test: install
 	$(PY) -m pytest -q
