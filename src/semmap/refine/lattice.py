@@ -27,14 +27,17 @@ class Lattice:
     """The lattice of N points with d features and M lattice points; index 0 is an empty point (value 0).
 
     offsets (N,d+1) int32 in 1..M, weights (N,d+1) float: simplex vertices and barycentric weights per point.
-    neighbours (d+1,2,M+1) long in 0..M: the two neighbours of each lattice point along each axis (0 = none).
+    blur_index (d+1,3(M+1)) int32: per axis, each lattice point, then its two neighbours along the axis (0 =
+    none), so that the blur along an axis is one weighted gather with blur_weights (1, 1/2, 1/2) in bags of 3.
     splat_order (N*(d+1),) int32: the entries of offsets.flatten() grouped by lattice point; splat_points (int32)
     the point of each; splat_bags (M+1,) int32: where each lattice point's group starts.
     """
 
     offsets: Tensor
     weights: Tensor
-    neighbours: Tensor
+    blur_index: Tensor
+    blur_bags: Tensor
+    blur_weights: Tensor
     splat_order: Tensor
     splat_points: Tensor
     splat_bags: Tensor
@@ -45,7 +48,7 @@ class Lattice:
 
     @property
     def num_points(self) -> int:
-        return self.neighbours.shape[2] - 1
+        return self.splat_bags.shape[0] - 1
 
     @property
     def alpha(self) -> float:
@@ -65,31 +68,33 @@ def _unique(codes: Tensor) -> tuple[Tensor, Tensor]:
     return ordered, rank[run_inverse][start.cumsum(0) - 1]
 
 
+def elevation_matrix(d: int, device=None) -> Tensor:
+    """(d+1,d) E with E @ f the point f (d,) on the lattice's hyperplane, scaled for a unit-variance Gaussian:
+    with c_m = f_m sqrt(2/3) (d+1) / sqrt((m+1)(m+2)), row 0 is sum_m c_m, row j is sum_{m>=j} c_m - j c_{j-1}."""
+    scale = [math.sqrt(2.0 / 3.0) * (d + 1) / math.sqrt((m + 1) * (m + 2)) for m in range(d)]
+    E = torch.zeros(d + 1, d, dtype=torch.float64)
+    for j in range(d + 1):
+        for m in range(j, d):
+            E[j, m] = scale[m]
+        if j > 0:
+            E[j, j - 1] = -j * scale[j - 1]
+    return E.to(torch.float32).to(device)
+
+
 def simplices(features: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """Features (N,d) -> the enclosing simplex of each point, channels first: rem0 (d+1,N) float (its 0-coloured
     vertex, multiples of d+1), rank (d+1,N) float (the order of the coordinates), barycentric weights (d+1,N)."""
     N, d = features.shape
     dev = features.device
-    inv_std_dev = math.sqrt(2.0 / 3.0) * (d + 1)
-    f = features.to(torch.float32).t()
-    elevated = torch.empty(d + 1, N, device=dev)
-    sm = torch.zeros(N, device=dev)
-    for j in range(d, 0, -1):  # elevated[j] = sum_{m>=j} cf[m] - j*cf[j-1], elevated[0] = sum_m cf[m]
-        cf = f[j - 1] * (inv_std_dev / math.sqrt((j + 1) * j))
-        elevated[j] = sm - j * cf
-        sm += cf
-    elevated[0] = sm
+    elevated = elevation_matrix(d, dev) @ features.to(torch.float32).t()  # (d+1,N)
     down = 1.0 / (d + 1)
     v = torch.round(elevated * down)  # the closest 0-coloured lattice point (half to even, as pydensecrf's SSE)
     rem0 = v * (d + 1)
     diff = elevated - rem0
     # rank[i] = #{j > i: diff_j > diff_i} + #{j < i: diff_j >= diff_i}  (pydensecrf's order for ties)
-    rank = torch.zeros(d + 1, N, dtype=torch.int8, device=dev)
-    for a in range(d):
-        for b in range(a + 1, d + 1):
-            c = diff[a] < diff[b]
-            rank[a] += c
-            rank[b] += ~c
+    a, b = torch.triu_indices(d + 1, d + 1, 1, device=dev)  # the pairs a < b
+    less = (diff[a] < diff[b]).to(torch.int8)  # (pairs,N)
+    rank = torch.zeros(d + 1, N, dtype=torch.int8, device=dev).index_add_(0, a, less).index_add_(0, b, 1 - less)
     rank = rank.to(torch.float32) + v.sum(0)
     shift = ((rank < 0).to(torch.float32) - (rank >= d + 1).to(torch.float32)) * (d + 1)
     rank += shift
@@ -136,18 +141,21 @@ def build_lattice(features: Tensor) -> Lattice:
     M = codes.shape[0]
     vertex_point = (v_inverse.view(S, d + 1) + 1).to(torch.int32)  # (S,d+1), 1-based
     offsets = vertex_point[s_inverse]  # (N,d+1)
-    neighbours = torch.zeros(d + 1, 2, M + 1, dtype=torch.int64, device=dev)
-    for axis in range(d + 1):
+    blur_index = torch.zeros(d + 1, M + 1, 3, dtype=torch.int32, device=dev)
+    blur_index[:, :, 0] = torch.arange(M + 1, dtype=torch.int32, device=dev)
+    for axis in range(d + 1):  # neighbour n1 = key - 1 except key + d on the axis, n2 = the opposite
         step = total - ((d + 1) * strides[axis] if axis < d else 0)
         for side, code in enumerate((codes - step, codes + step)):
             pos = torch.searchsorted(codes, code).clamp_(max=M - 1)
-            neighbours[axis, side, 1:] = torch.where(codes[pos] == code, pos + 1, 0)
+            blur_index[axis, 1:, side + 1] = torch.where(codes[pos] == code, pos + 1, 0).to(torch.int32)
     flat = offsets.reshape(-1)
     order = torch.sort(flat, stable=True).indices.to(torch.int32)
     bags = torch.zeros(M + 1, dtype=torch.int32, device=dev)
     bags[1:] = torch.bincount(flat, minlength=M + 1)[:-1].cumsum(0)
-    return Lattice(offsets, weights.t().contiguous(), neighbours, order, torch.div(order, d + 1, rounding_mode="floor"),
-                   bags)
+    blur_bags = torch.arange(0, 3 * (M + 1) + 1, 3, dtype=torch.int32, device=dev)
+    blur_weights = torch.tensor([1.0, 0.5, 0.5], device=dev).repeat(M + 1)
+    return Lattice(offsets, weights.t().contiguous(), blur_index.reshape(d + 1, -1), blur_bags, blur_weights, order,
+                   torch.div(order, d + 1, rounding_mode="floor"), bags)
 
 
 def splat_weights(lattice: Lattice, scale: Tensor | None = None) -> Tensor:
@@ -166,10 +174,8 @@ def splat(lattice: Lattice, values: Tensor, weights: Tensor | None = None) -> Te
 def blur(lattice: Lattice, values: Tensor) -> Tensor:
     """[0.5, 1, 0.5] along each lattice axis in turn. values (M+1,C), row 0 the empty point (stays 0)."""
     for axis in range(lattice.dim + 1):
-        n1, n2 = lattice.neighbours[axis]
-        side = values.index_select(0, n1)
-        side += values.index_select(0, n2)
-        values = torch.add(values, side, alpha=0.5)
+        values = F.embedding_bag(lattice.blur_index[axis], values, lattice.blur_bags, mode="sum",
+                                 per_sample_weights=lattice.blur_weights, include_last_offset=True)
     return values
 
 
