@@ -239,3 +239,13 @@ def test_nan_logits_are_an_error():
     logits[2, 1, 1] = float("nan")
     with pytest.raises(SemmapError, match="NaN"):
         probabilities(upsample_logits(logits, (32, 32)))
+
+
+def test_fast_backend_threads_option_is_scoped_and_checked(small):
+    probs, rgb = small
+    threads = torch.get_num_threads()
+    other = FastDenseCRF(iterations=2, threads=threads + 1)(probs, rgb)
+    assert torch.get_num_threads() == threads  # restored
+    assert torch.allclose(other, FastDenseCRF(iterations=2)(probs, rgb), atol=1e-6)
+    with pytest.raises(ConfigError, match="crf.threads"):
+        FastDenseCRF(threads=0)

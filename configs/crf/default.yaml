@@ -9,6 +9,7 @@ bilateral_sxy: 80.0      # appearance kernel: spatial width, pixels
 bilateral_srgb: 13.0     # appearance kernel: colour width, 0..255 units
 bilateral_compat: 10.0   # its Potts weight (0 = no appearance term)
 device: ${device}        # for the fast backend: cpu | cuda | auto
+threads: null            # fast backend's torch CPU threads (null = torch's); 1 is faster on a busy machine
 
 fast:
   _target_: semmap.refine.fast.FastDenseCRF
@@ -19,6 +20,7 @@ fast:
   bilateral_srgb: ${crf.bilateral_srgb}
   bilateral_compat: ${crf.bilateral_compat}
   device: ${crf.device}
+  threads: ${crf.threads}
 pydensecrf:
   _target_: semmap.refine.reference.PyDenseCRF
   iterations: ${crf.iterations}

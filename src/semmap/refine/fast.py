@@ -7,6 +7,7 @@ from collections import OrderedDict
 import torch
 from torch import Tensor
 
+from semmap.errors import ConfigError
 from semmap.refine.checks import check_iterations, check_positive, check_probs, check_rgb, check_weight
 from semmap.refine.kernels import DenseKernel, Messages, bilateral_features, dense_kernel, spatial_features
 
@@ -53,12 +54,14 @@ class FastDenseCRF:
     Gaussian kernel exp(-|p_i-p_j|^2 / 2 gaussian_sxy^2) and bilateral kernel exp(-|p_i-p_j|^2 / 2 bilateral_sxy^2
     - |I_i-I_j|^2 / 2 bilateral_srgb^2), Potts weights *_compat. iterations = 0 returns probs unchanged.
     device: where the work runs ('cpu', 'cuda', 'cuda:1', or 'auto' = cuda when available).
+    threads: torch's CPU threads while refining (restored after); None = torch's setting. On a machine busy with
+    other work, 1 avoids threads waiting on each other at every step.
     The spatial kernel depends only on the image size, so it is built once per size and kept.
     """
 
     def __init__(self, iterations: int = 5, gaussian_sxy: float = 3.0, gaussian_compat: float = 3.0,
                  bilateral_sxy: float = 80.0, bilateral_srgb: float = 13.0, bilateral_compat: float = 10.0,
-                 device: str = "cpu"):
+                 device: str = "cpu", threads: int | None = None):
         self.iterations = check_iterations(iterations)
         self.gaussian_sxy = check_positive("gaussian_sxy", gaussian_sxy)
         self.gaussian_compat = check_weight("gaussian_compat", gaussian_compat)
@@ -68,13 +71,16 @@ class FastDenseCRF:
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(device)
+        if threads is not None and (int(threads) != threads or threads < 1):
+            raise ConfigError(f"crf.threads must be a whole number >= 1 or null, got {threads}")
+        self.threads = None if threads is None else int(threads)
         self._spatial: OrderedDict[tuple, DenseKernel] = OrderedDict()
 
     def __repr__(self) -> str:
         return (f"FastDenseCRF(iterations={self.iterations}, gaussian_sxy={self.gaussian_sxy}, "
                 f"gaussian_compat={self.gaussian_compat}, bilateral_sxy={self.bilateral_sxy}, "
                 f"bilateral_srgb={self.bilateral_srgb}, bilateral_compat={self.bilateral_compat}, "
-                f"device='{self.device}')")
+                f"device='{self.device}', threads={self.threads})")
 
     def spatial_kernel(self, height: int, width: int) -> DenseKernel:
         """The Gaussian kernel of an image size (built on first use, the last 4 sizes kept)."""
@@ -87,6 +93,16 @@ class FastDenseCRF:
         return self._spatial[key]
 
     def __call__(self, probs: Tensor, rgb) -> Tensor:
+        if self.threads is None or self.threads == torch.get_num_threads():
+            return self._refine(probs, rgb)
+        saved = torch.get_num_threads()
+        torch.set_num_threads(self.threads)
+        try:
+            return self._refine(probs, rgb)
+        finally:
+            torch.set_num_threads(saved)
+
+    def _refine(self, probs: Tensor, rgb) -> Tensor:
         probs = check_probs(probs)
         C, H, W = probs.shape
         rgb = check_rgb(rgb, (H, W))
