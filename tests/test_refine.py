@@ -249,3 +249,10 @@ def test_fast_backend_threads_option_is_scoped_and_checked(small):
     assert torch.allclose(other, FastDenseCRF(iterations=2)(probs, rgb), atol=1e-6)
     with pytest.raises(ConfigError, match="crf.threads"):
         FastDenseCRF(threads=0)
+
+
+def test_kernel_widths_too_small_for_the_lattice_are_a_config_error():
+    probs = torch.softmax(torch.randn(3, 240, 320), 0)
+    rgb = torch.randint(0, 256, (240, 320, 3), dtype=torch.uint8, generator=torch.Generator().manual_seed(0))
+    with pytest.raises(ConfigError, match="too small"):
+        FastDenseCRF(iterations=1, bilateral_sxy=0.05, bilateral_srgb=0.05)(probs, rgb)

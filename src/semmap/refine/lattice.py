@@ -7,7 +7,7 @@ with o_ir the d+1 lattice points of the simplex around point i, w_ir its barycen
 approximates sum_j exp(-|f_i - f_j|^2 / 2) v_j, the point itself included.
 
 Lattice points are named by one int64 code of their d integer coordinates (mixed radix), so finding them is a
-sort-free unique over codes and their neighbours are code +- constants.
+unique over int64 codes, and a point's blur neighbours are its code +- constants (found by binary search).
 """
 
 from __future__ import annotations
@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 from torch import Tensor
+
+from semmap.errors import ConfigError
 
 _MAX_CODE = 2**62
 
@@ -122,7 +124,8 @@ def build_lattice(features: Tensor) -> Lattice:
     for i in range(d - 2, -1, -1):
         strides[i] = strides[i + 1] * int(span[i + 1])
     if strides[0] * int(span[0]) * (d + 1) ** d >= _MAX_CODE:
-        raise ValueError("the lattice is too large to index in 64 bits; the kernel widths (sxy, srgb) are too small")
+        raise ConfigError(f"the CRF lattice of these {d}-D features is too large to index in 64 bits: the kernel "
+                          "widths (crf.*_sxy, crf.bilateral_srgb) are too small for the image")
     stride = torch.tensor(strides, dtype=torch.int64, device=dev)
     base = ((corner - lo[:, None]) * stride[:, None]).sum(0)  # (N,) code of each point's 0-coloured vertex
     irank = rank.long()
