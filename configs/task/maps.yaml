@@ -9,7 +9,8 @@ task:
   run:
     _target_: semmap.tasks.maps.run
     _partial_: true
-  scenes: null              # scene names to map; null = every scene of the dataset
+  scenes: null              # scene names to map; null = every scene of the dataset (or of task.split)
+  split: null               # train | val | test: the segmenter checkpoint's scenes of that split (labels=segmenter)
   inference_eval_frames: 10 # 2D evaluation on at most this many inference frames per scene (evenly spaced)
   heldout_frames: 10        # ... and on at most this many frames the maps were not built from
   gt_voxel: 0.02            # 3D: ground-truth cloud from GT labels and poses, one point per voxel of this size

@@ -271,8 +271,8 @@ def _mark_rays_fast(mask: Tensor, a: Tensor, b: Tensor, ka: Tensor, kb: Tensor, 
                     first_slab: Tensor | None = None, max_points: int = 1 << 17) -> int:
     """Mark in the flat box `mask` every voxel the segments a->b pass through, their end voxels included.
 
-    a (3,) float64 origin and b (N,3) ends in voxel units, ka / kb their floor keys. Rays are grouped by their
-    dominant axis m; each ray is the sequence of its crossings of the planes m = const (plus both ends): the
+    a (3,) float64 origin and b (N,3) ends in voxel units, ka / kb their floor keys. Along its dominant axis m,
+    each ray is the sequence of its crossings of the planes m = const (plus both ends): the
     voxels of slab j are the ones holding crossings j and j+1, and the corner voxel between them when the ray
     changes both other keys inside the slab. Rays of similar length are laid out as one (R, L) block; a
     shorter ray repeats its end point, whose voxel is marked anyway. first_slab (N,) skips each ray's slabs
@@ -280,64 +280,64 @@ def _mark_rays_fast(mask: Tensor, a: Tensor, b: Tensor, ka: Tensor, kb: Tensor, 
     """
     d = b - a
     dom = d.abs().argmax(dim=1)
+    # per ray: the dominant axis m and the two others (u, v), with the box strides along each
+    perm = torch.stack([dom, (dom == 0).long(), 2 - (dom == 2).long()], dim=1)
+    ap, dp = a[perm], d.gather(1, perm)
+    kap, kbm = ka[perm], kb.gather(1, perm[:, :1])[:, 0]
+    stp = strides[perm].to(torch.float64)
+    lop = lo[perm]
+    dm = dp[:, 0]
+    step = torch.where(dm >= 0, 1, -1)
+    n = (kbm - kap[:, 0]).abs()
+    ru, rv = dp[:, 1] / dm, dp[:, 2] / dm
+    plane0 = kap[:, 0] + (step > 0).long() - step  # crossing j >= 1 lies on the plane plane0 + step * j
+    j0 = torch.zeros_like(n) if first_slab is None else torch.minimum(first_slab.clamp_min(0), n)
+    offset = (((kap[:, 0] - lop[:, 0]) * strides[perm[:, 0]]) - lop[:, 1] * strides[perm[:, 1]]
+              - lop[:, 2] * strides[perm[:, 2]]).to(torch.float64)
+    bu, bv = b.gather(1, perm[:, 1:2])[:, 0], b.gather(1, perm[:, 2:3])[:, 0]
+    fconst = torch.stack([ap[:, 1] + (plane0 - ap[:, 0]) * ru, step * ru, ap[:, 2] + (plane0 - ap[:, 0]) * rv,
+                          step * rv, bu, bv, step * stp[:, 0], stp[:, 1], stp[:, 2], offset, ap[:, 1], ap[:, 2]],
+                         dim=1)
+    iconst = torch.stack([j0, n + 1], dim=1)
+    count = n + 2 - j0  # the points j0 .. n+1 of each ray
     visits = 0
-    for m in range(3):
-        sel = (dom == m).nonzero().squeeze(1)
-        if not sel.numel():
-            continue
-        u, v = [x for x in range(3) if x != m]
-        st_m, st_u, st_v = (int(strides[x]) for x in (m, u, v))
-        offset_uv = -int(lo[u]) * st_u - int(lo[v]) * st_v
-        bs, kbs = b.index_select(0, sel), kb.index_select(0, sel)
-        ds = bs - a
-        dm = ds[:, m]
-        step = torch.where(dm >= 0, 1, -1)
-        n = (kbs[:, m] - ka[m]).abs()
-        ru, rv = ds[:, u] / dm, ds[:, v] / dm
-        plane0 = ka[m] + (step > 0).long() - step  # crossing j >= 1 lies on the plane plane0 + step * j
-        cu, cv = a[u] + (plane0 - a[m]) * ru, a[v] + (plane0 - a[m]) * rv
-        eu, ev = step * ru, step * rv
-        j0 = torch.zeros_like(n) if first_slab is None else \
-            torch.minimum(first_slab.index_select(0, sel).clamp_min(0), n)
-        g0 = float((ka[m] - lo[m]) * st_m + offset_uv)
-        fconst = torch.stack([cu, eu, cv, ev, bs[:, u], bs[:, v], (step * st_m).double()], dim=1)
-        iconst = torch.stack([j0, n + 1], dim=1)
-        count = n + 2 - j0  # the points j0 .. n+1 of each ray
-        for rays in _length_buckets(count, max_points):
-            L = int(count[rays[-1]])
-            fc, ic = fconst.index_select(0, rays), iconst.index_select(0, rays)
-            n1 = ic[:, 1:2]
-            J = torch.minimum(ic[:, 0:1] + torch.arange(L), n1)  # (R,L), padded with the end point
-            Jf = J.to(torch.float64)
-            at_end = J == n1
-            pu = torch.where(at_end, fc[:, 4:5], torch.addcmul(fc[:, 0:1], Jf, fc[:, 1:2]))
-            pv = torch.where(at_end, fc[:, 5:6], torch.addcmul(fc[:, 2:3], Jf, fc[:, 3:4]))
-            if int(ic[:, 0].min()) == 0:
-                at_origin = J == 0
-                pu = torch.where(at_origin, a[u], pu)
-                pv = torch.where(at_origin, a[v], pv)
-            U = torch.floor(pu)
-            V = torch.floor(pv)
-            uv = torch.add(U * st_u, V, alpha=st_v)
-            base = torch.addcmul(fc.new_tensor(g0), fc[:, 6:7], torch.minimum(Jf, (n1 - 1).to(torch.float64)))
-            mask.index_fill_(0, (base + uv).view(-1).long(), True)
-            visits += J.numel()
-            if L > 1:
-                mask.index_fill_(0, (base[:, :-1] + uv[:, 1:]).reshape(-1).long(), True)
-                visits += J.numel() - J.shape[0]
-                # corner voxels: both other keys change inside the slab; the one crossed first decides which
-                both = ((U[:, 1:] != U[:, :-1]) & (V[:, 1:] != V[:, :-1])).view(-1).nonzero().squeeze(1)
-                if both.numel():
-                    here = both + torch.div(both, L - 1, rounding_mode="floor")  # flat index into (R,L)
-                    take = lambda x, i: x.view(-1).index_select(0, i)  # noqa: E731
-                    U0, U1, V0, V1 = take(U, here), take(U, here + 1), take(V, here), take(V, here + 1)
-                    pu0, pu1, pv0, pv1 = take(pu, here), take(pu, here + 1), take(pv, here), take(pv, here + 1)
-                    lam_u = (torch.maximum(U0, U1) - pu0) / (pu1 - pu0)
-                    lam_v = (torch.maximum(V0, V1) - pv0) / (pv1 - pv0)
-                    u_first = lam_u < lam_v
-                    corner = torch.where(u_first, U1, U0) * st_u + torch.where(u_first, V0, V1) * st_v
-                    mask.index_fill_(0, (take(base, here) + corner).long(), True)
-                    visits += both.numel()
+    for rays in _length_buckets(count, max_points):
+        L = int(count[rays[-1]])
+        fc, ic = fconst.index_select(0, rays), iconst.index_select(0, rays)
+        n1 = ic[:, 1:2]
+        J = torch.minimum(ic[:, 0:1] + torch.arange(L), n1)  # (R,L), padded with the end point
+        Jf = J.to(torch.float64)
+        at_end = J == n1
+        pu = torch.where(at_end, fc[:, 4:5], torch.addcmul(fc[:, 0:1], Jf, fc[:, 1:2]))
+        pv = torch.where(at_end, fc[:, 5:6], torch.addcmul(fc[:, 2:3], Jf, fc[:, 3:4]))
+        if int(ic[:, 0].min()) == 0:
+            at_origin = J == 0
+            pu = torch.where(at_origin, fc[:, 10:11], pu)
+            pv = torch.where(at_origin, fc[:, 11:12], pv)
+        U = torch.floor(pu)
+        V = torch.floor(pv)
+        uv = torch.addcmul(U * fc[:, 7:8], V, fc[:, 8:9])
+        base = torch.addcmul(fc[:, 9:10], fc[:, 6:7], torch.minimum(Jf, (n1 - 1).to(torch.float64)))
+        mask.index_fill_(0, (base + uv).view(-1).long(), True)
+        visits += J.numel()
+        if L > 1:
+            mask.index_fill_(0, (base[:, :-1] + uv[:, 1:]).reshape(-1).long(), True)
+            visits += J.numel() - J.shape[0]
+            # corner voxels: both other keys change inside the slab; the one crossed first decides which
+            both = ((U[:, 1:] != U[:, :-1]) & (V[:, 1:] != V[:, :-1])).view(-1).nonzero().squeeze(1)
+            if both.numel():
+                here = both + torch.div(both, L - 1, rounding_mode="floor")  # flat index into (R,L)
+                row = torch.div(here, L, rounding_mode="floor")
+                take = lambda x, i: x.reshape(-1).index_select(0, i)  # noqa: E731
+                U0, U1, V0, V1 = take(U, here), take(U, here + 1), take(V, here), take(V, here + 1)
+                pu0, pu1, pv0, pv1 = take(pu, here), take(pu, here + 1), take(pv, here), take(pv, here + 1)
+                lam_u = (torch.maximum(U0, U1) - pu0) / (pu1 - pu0)
+                lam_v = (torch.maximum(V0, V1) - pv0) / (pv1 - pv0)
+                u_first = lam_u < lam_v
+                st_u, st_v = fc[:, 7].index_select(0, row), fc[:, 8].index_select(0, row)
+                corner = torch.where(u_first, U1, U0) * st_u + torch.where(u_first, V0, V1) * st_v
+                mask.index_fill_(0, (take(base, here) + corner).long(), True)
+                visits += both.numel()
     return visits
 
 

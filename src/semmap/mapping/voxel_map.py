@@ -20,7 +20,7 @@ class VoxelMap:
     """
 
     def __init__(self, resolution: float, fusion: BayesFusion | MaxFusion, occupancy: OccupancyModel | None = None,
-                 max_range: float = -1.0, device=None, capacity: int = 1 << 18):
+                 max_range: float = -1.0, device=None, capacity: int = 1 << 12):
         if not resolution > 0:
             raise ConfigError(f"map resolution must be positive, got {resolution}")
         self.resolution = float(resolution)

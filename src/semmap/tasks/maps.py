@@ -328,6 +328,27 @@ def evaluate_3d(maps: dict, cloud, cfg_task: DictConfig) -> dict[str, dict]:
     return out
 
 
+def choose_scenes(cfg_task: DictConfig, dataset, label_source) -> list[str]:
+    """task.scenes, or the checkpoint's train/val/test scenes (task.split, labels=segmenter), or every scene."""
+    split = cfg_task.get("split")
+    if cfg_task.get("scenes"):
+        scenes = list(cfg_task.scenes)
+    elif split is not None:
+        if split not in ("train", "val", "test"):
+            raise ConfigError(f"task.split must be train, val, test or null, got {split!r}")
+        splits = (getattr(label_source, "meta", None) or {}).get("splits") or {}
+        if split not in splits:
+            raise ConfigError(f"task.split={split} needs labels=segmenter with a checkpoint that records its "
+                              "splits; or name the scenes with task.scenes=[...]")
+        scenes = list(splits[split])
+    else:
+        scenes = list(dataset.scenes)
+    missing = [s for s in scenes if s not in dataset.scenes]
+    if missing:
+        raise ConfigError(f"scene(s) {missing} are not in data={dataset.__class__.__name__} (scenes: {dataset.scenes})")
+    return scenes
+
+
 def scene_view(dataset, scene: str):
     return dataset.select_scenes([scene])
 
@@ -349,10 +370,10 @@ def build_and_evaluate(cfg: DictConfig, dataset, output_dir: Path) -> dict:
     keys = method_keys(list(cfg_map.methods), resolutions)
     if not dataset.has_labels:
         raise ConfigError(f"data={cfg.data.name} has no ground-truth labels: task=maps evaluates against them")
-    scenes = list(cfg_task.scenes) if cfg_task.get("scenes") else dataset.scenes
     label_source = instantiate(cfg.labels.source)
     if hasattr(label_source, "check"):
         label_source.check()
+    scenes = choose_scenes(cfg_task, dataset, label_source)
     pose_source = instantiate(cfg.poses.source)
     if "multi_view" in keys and cfg.poses.name != "orb":
         log.warning("multi_view needs the map points of poses=orb; it is left out with poses=%s", cfg.poses.name)

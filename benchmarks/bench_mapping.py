@@ -1,0 +1,179 @@
+"""Map building speed and memory on real 7-Scenes frames, beside OctoMap (pyoctomap) in the same run.
+
+- single-view projection: points/s of our unprojection (depth, K, T_wc -> world points), beside the
+  foundation's generic unproject_depth + transform_points;
+- Bayesian map integration with free-space ray casting at 0.05 m and 0.02 m: points/s of OctoMap's
+  insertPointCloud and of ours on the same points, origins, hit/miss and clamping (occupancy alone, exact and
+  coherent ray casting; and the full semantic map with 21 class probabilities), and how far the occupied voxels
+  agree with OctoMap's (intersection over union of the sets) after the whole sequence;
+- memory per occupied voxel with 21 classes (ours, and OctoMap's occupancy-only tree for scale).
+
+One torch thread throughout: OctoMap is single-threaded, and on a shared 2-core machine more threads wait.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from semmap.data.frames import FramesDataset
+from semmap.geometry.projection import transform_points, unproject_depth
+from semmap.geometry.voxels import CoherentRays, pack_keys, scan_keys
+from semmap.mapping.export import octomap_leaves
+from semmap.mapping.frames import depth_validity, unproject_pixels
+from semmap.mapping.fusion import BayesFusion
+from semmap.mapping.occupancy import OccupancyModel
+from semmap.mapping.octree import prune
+from semmap.mapping.voxel_map import VoxelMap
+
+DATA = Path(os.environ.get("SEMMAP_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+FRAMES = list(range(0, 50, 5))  # 10 of the 50 frames, 0.2 m of camera path
+RESOLUTIONS = (0.05, 0.02)
+
+
+def best_of(fn, repeats: int = 5) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def load_scans():
+    dataset = FramesDataset(DATA / "7scenes_tsdf_fusion_python" / "data")
+    scans = []
+    for i in FRAMES:
+        f = dataset[i]
+        valid, _ = depth_validity(f.depth[0], 0.1, 10.0)
+        points, _ = unproject_pixels(f.depth[0], f.K, f.T_wc, valid)
+        scans.append({"frame": f, "valid": valid, "points": points, "origin": f.T_wc[:3, 3].to(torch.float32)})
+    return scans
+
+
+def bench_projection(scans) -> dict:
+    f = scans[0]["frame"]
+    valid = scans[0]["valid"]
+    n = int(valid.sum())
+    ours = best_of(lambda: unproject_pixels(f.depth[0], f.K, f.T_wc, valid), 20)
+    generic = best_of(lambda: transform_points(f.T_wc, unproject_depth(f.depth[0], f.K)[valid]), 20)
+    return {"points_per_frame": n, "ours_points_per_s": n / ours, "generic_points_per_s": n / generic,
+            "speedup_over_generic": generic / ours}
+
+
+def octomap_tree(resolution: float, occ: OccupancyModel):
+    import pyoctomap
+
+    tree = pyoctomap.OcTree(resolution)
+    tree.setProbHit(occ.prob_hit)
+    tree.setProbMiss(occ.prob_miss)
+    tree.setClampingThresMin(occ.clamp_min)
+    tree.setClampingThresMax(occ.clamp_max)
+    return tree
+
+
+def occupied_codes_octomap(tree) -> set:
+    keys, occupied = octomap_leaves(tree)
+    k = torch.from_numpy(keys[occupied])
+    return set(pack_keys(k).tolist())
+
+
+def occupied_codes(vm: VoxelMap) -> set:
+    return set(vm.table.codes[vm.occupied_mask()].tolist())
+
+
+def iou(a: set, b: set) -> float:
+    return len(a & b) / max(1, len(a | b))
+
+
+def bench_integration(scans, resolution: float) -> dict:
+    occ = OccupancyModel()
+    rays = CoherentRays(finest_tail=1.0)
+    gen = torch.Generator().manual_seed(0)
+    probs = [torch.softmax(torch.randn(s["points"].shape[0], 21, generator=gen), 1) for s in scans]
+    rgb = [s["frame"].rgb.reshape(3, -1).T[s["valid"].reshape(-1)] for s in scans]
+    total_points = sum(s["points"].shape[0] for s in scans)
+    tree = octomap_tree(resolution, occ)
+    exact = VoxelMap(resolution, BayesFusion(), occ)
+    coherent = VoxelMap(resolution, BayesFusion(), occ)
+    semantic = VoxelMap(resolution, BayesFusion(), occ)
+    seconds = {"octomap": 0.0, "exact": 0.0, "coherent": 0.0, "coherent_semantic": 0.0}
+    for s, p, c in zip(scans, probs, rgb):
+        points, origin = s["points"], s["origin"]
+        pts64, org64 = points.double().numpy(), origin.double().numpy()
+        start = time.perf_counter()
+        tree.insertPointCloud(pts64, org64)
+        seconds["octomap"] += time.perf_counter() - start
+        start = time.perf_counter()
+        exact.integrate(origin, points)
+        seconds["exact"] += time.perf_counter() - start
+        f = s["frame"]
+        start = time.perf_counter()
+        coherent.integrate(origin, points, ray_start=rays.starts(f.depth[0], s["valid"], resolution,
+                                                                 float(f.K[0, 0]))[s["valid"]])
+        seconds["coherent"] += time.perf_counter() - start
+        start = time.perf_counter()
+        semantic.integrate(origin, points, p, c, ray_start=rays.starts(f.depth[0], s["valid"], resolution,
+                                                                       float(f.K[0, 0]))[s["valid"]])
+        seconds["coherent_semantic"] += time.perf_counter() - start
+    theirs = occupied_codes_octomap(tree)
+    rate = {k: total_points / v for k, v in seconds.items()}
+    occupied = int(semantic.occupied_mask().sum())
+    labelled = int(semantic.semantic_occupied()[0].numel())
+    sem_bytes = sum(v.numel() * v.element_size() for v in semantic.sem_state.values()) + \
+        semantic.colour.numel() * 4 + semantic.hits.numel() * 4 + semantic.sem_voxel.numel() * 8
+    return {
+        "resolution": resolution, "frames": len(scans), "points": total_points,
+        "points_per_s": rate, "seconds": seconds,
+        "speedup_over_octomap": {k: rate[k] / rate["octomap"] for k in ("exact", "coherent", "coherent_semantic")},
+        "occupied_voxels": {"octomap": len(theirs), "exact": len(occupied_codes(exact)),
+                            "coherent": len(occupied_codes(coherent))},
+        "agreement_with_octomap": {"exact": iou(occupied_codes(exact), theirs),
+                                   "coherent": iou(occupied_codes(coherent), theirs),
+                                   "coherent_semantic": iou(occupied_codes(semantic), theirs)},
+        "memory": {"bytes": semantic.nbytes(), "known_voxels": len(semantic), "occupied_voxels": occupied,
+                   "labelled_voxels": labelled, "bytes_per_occupied_voxel": semantic.nbytes() / max(1, occupied),
+                   "semantic_bytes_per_labelled_voxel": sem_bytes / max(1, semantic.num_semantic),
+                   "octree_view_bytes": prune(semantic.keys(), semantic.logodds).nbytes(),
+                   "octomap_bytes": tree.memoryUsage(),
+                   "octomap_bytes_per_occupied_voxel": tree.memoryUsage() / max(1, len(theirs))},
+    }
+
+
+def run() -> dict:
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        scans = load_scans()
+        projection = bench_projection(scans)
+        integration = {f"{r:g}": bench_integration(scans, r) for r in RESOLUTIONS}
+    finally:
+        torch.set_num_threads(threads)
+    summary = [f"single-view projection: {projection['ours_points_per_s'] / 1e6:.1f} M points/s "
+               f"(generic unproject + transform: {projection['generic_points_per_s'] / 1e6:.1f} M points/s; "
+               f"goal > 20 M/s)"]
+    for key, r in integration.items():
+        rate, speed, agree = r["points_per_s"], r["speedup_over_octomap"], r["agreement_with_octomap"]
+        summary.append(f"{key} m: OctoMap insertPointCloud {rate['octomap'] / 1e6:.2f} M points/s; ours exact "
+                       f"{rate['exact'] / 1e6:.2f} ({speed['exact']:.2f}x, occupied IoU {agree['exact']:.4f}), "
+                       f"coherent {rate['coherent'] / 1e6:.2f} ({speed['coherent']:.2f}x, IoU {agree['coherent']:.4f}), "
+                       f"with 21-class fusion {rate['coherent_semantic'] / 1e6:.2f} ({speed['coherent_semantic']:.2f}x)"
+                       f"; goal 5x at IoU >= 0.99")
+        mem = r["memory"]
+        summary.append(f"{key} m memory: {mem['bytes_per_occupied_voxel']:.0f} B per occupied voxel with 21 classes "
+                       f"(all {mem['known_voxels']} known voxels and the hash table counted; labels alone "
+                       f"{mem['semantic_bytes_per_labelled_voxel']:.0f} B per labelled voxel); OctoMap occupancy only: "
+                       f"{mem['octomap_bytes_per_occupied_voxel']:.0f} B per occupied voxel")
+    return {"threads": 1, "frames": FRAMES, "projection": projection, "integration": integration,
+            "summary": summary}
+
+
+if __name__ == "__main__":
+    import json
+
+    print(json.dumps(run(), indent=2, default=float))
+    np.set_printoptions()
