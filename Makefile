@@ -20,6 +20,7 @@ demo: install
 	$(PY) evaluate.py task=inspect data=synthetic output_dir=$(DEMO_DIR)/inspect
 	$(PY) train.py experiment=mobilenet_rgbd_w05 output_dir=$(DEMO_DIR)/train
 	$(PY) evaluate.py task=segmentation ckpt_path=$(DEMO_DIR)/train/checkpoints/last.ckpt task.split=test output_dir=$(DEMO_DIR)/segmentation
+	$(PY) evaluate.py task=maps labels=segmenter ckpt_path=$(DEMO_DIR)/train/checkpoints/last.ckpt task.split=test poses=orb map.skip=2 task.threads=1 task.inference_eval_frames=6 task.heldout_frames=6 output_dir=$(DEMO_DIR)/maps
 
 test: install
 	$(PY) -m pytest -q
