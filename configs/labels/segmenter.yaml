@@ -3,7 +3,7 @@
 name: segmenter
 source:
   _target_: semmap.tasks.map_labels.SegmenterLabels
-  ckpt_path: ${ckpt_path}
+  ckpt_path: ${oc.select:ckpt_path,null}   # the top-level ckpt_path (task=maps declares it)
   refine: ${crf.refiner}
   iterations: ${crf.iterations}
   device: ${device}
