@@ -9,6 +9,7 @@ thread, and on the GPU when there is one. Agreement: pixels with the same refine
 
 from __future__ import annotations
 
+import os
 import statistics
 import time
 from pathlib import Path
@@ -62,6 +63,7 @@ def run() -> dict:
     threads = torch.get_num_threads()
     base_acc = accuracy(labels(probs), label)
     result = {"frame": source, "image_size": list(rgb.shape[:2]), "labels": probs.shape[0], "threads": threads,
+              "load_average_at_start": list(os.getloadavg()),
               "iterations": list(ITERATIONS), "repeats": REPEATS, "ms": {}, "ms_min": {}, "agreement": {},
               "acc_gain": {"pydensecrf": {}, "fast": {}}}
     ms = {"pydensecrf": {}, "fast": {}, "fast_1thread": {}}
@@ -95,7 +97,8 @@ def run() -> dict:
     result["speedup_fast_vs_pydensecrf"] = speedup
     fast5 = ms["fast"][5]
     result["goal_fast_I5_under_300ms"] = fast5 < GOAL_MS
-    summary = [f"{source}, {rgb.shape[1]}x{rgb.shape[0]}, {probs.shape[0]} labels, torch threads {threads}",
+    summary = [f"{source}, {rgb.shape[1]}x{rgb.shape[0]}, {probs.shape[0]} labels, torch threads {threads}, "
+               f"load average at start {result['load_average_at_start'][0]:.2f} (other jobs on the machine)",
                "ms (median of %d)  I: " % REPEATS + "  ".join(f"{I:>7d}" for I in ITERATIONS)]
     for name, by_i in ms.items():
         summary.append(f"  {name:>14s}: " + "  ".join(f"{by_i[I]:7.1f}" for I in ITERATIONS))
