@@ -122,17 +122,19 @@ def resolution_plot(report: dict, path: Path) -> str:
     methods = report["methods"]
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
     for ax, metric, title in ((axes[0], "overall_acc", "overall accuracy"), (axes[1], "miou", "mIoU")):
-        for fusion, marker in (("bayes", "o"), ("max", "s")):
+        for fusion, marker, colour in (("bayes", "o", "C0"), ("max", "s", "C3")):
             pts = sorted((float(k.split("_", 1)[1]), v) for k, v in methods.items() if k.startswith(fusion + "_"))
             if not pts:
                 continue
             res = [p[0] for p in pts]
-            ax.plot(res, [nan_none(p[1][metric]) for p in pts], marker=marker, label=f"{fusion} (inference frames)")
-            ax.plot(res, [nan_none(p[1]["heldout"][metric]) for p in pts], marker=marker, linestyle="--",
-                    label=f"{fusion} (held-out frames)")
-        for ref, style in (("single_view", ":"),):
-            if ref in methods:
-                ax.axhline(nan_none(methods[ref][metric]), color="grey", linestyle=style, label=f"{ref} (inference)")
+            ax.plot(res, [100 * nan_none(p[1][metric]) for p in pts], marker=marker, color=colour,
+                    label=f"{fusion} (inference frames)")
+            ax.plot(res, [100 * nan_none(p[1]["heldout"][metric]) for p in pts], marker=marker, color=colour,
+                    linestyle="--", label=f"{fusion} (held-out frames)")
+        if "single_view" in methods:
+            ax.axhline(100 * nan_none(methods["single_view"][metric]), color="grey", linestyle=":",
+                       label="single_view (inference frames)")
+        ax.set_ylabel("%")
         ax.set_xlabel("voxel size (m)")
         ax.set_title(title, fontsize=10)
         ax.grid(alpha=0.3)

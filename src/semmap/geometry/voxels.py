@@ -305,7 +305,7 @@ def _mark_rays_fast(mask: Tensor, a: Tensor, b: Tensor, ka: Tensor, kb: Tensor, 
         L = int(count[rays[-1]])
         fc, ic = fconst.index_select(0, rays), iconst.index_select(0, rays)
         n1 = ic[:, 1:2]
-        J = torch.minimum(ic[:, 0:1] + torch.arange(L), n1)  # (R,L), padded with the end point
+        J = torch.minimum(ic[:, 0:1] + torch.arange(L, device=ic.device), n1)  # (R,L), padded with the end point
         Jf = J.to(torch.float64)
         at_end = J == n1
         pu = torch.where(at_end, fc[:, 4:5], torch.addcmul(fc[:, 0:1], Jf, fc[:, 1:2]))
@@ -441,7 +441,7 @@ def scan_keys(origin: Tensor, points: Tensor, resolution: float, max_range: floa
         if bool(far_mask.any()):
             far = far_mask.nonzero().squeeze(1)
             ends32 = p32.clone()
-            ends32[far] = o32 + delta[far] / length[far, None] * torch.tensor(max_range, dtype=torch.float32)
+            ends32[far] = o32 + delta[far] / length[far, None] * max_range
     b = scaled_coords(ends32, resolution)
     kb = torch.floor(b).long()
     inside = keys_in_range(kb + TREE_MAX_VAL)
