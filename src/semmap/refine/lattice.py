@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor
@@ -81,6 +82,13 @@ def elevation_matrix(d: int, device=None) -> Tensor:
         if j > 0:
             E[j, j - 1] = -j * scale[j - 1]
     return E.to(torch.float32).to(device)
+
+
+def _stable_argsort(keys: Tensor, top: int) -> Tensor:
+    """Stable argsort (int32) of non-negative int32 keys <= top; numpy's radix sort on CPU when they fit 16 bits."""
+    if keys.device.type == "cpu" and top < 2**16:
+        return torch.from_numpy(np.argsort(keys.numpy().astype(np.uint16), kind="stable").astype(np.int32))
+    return torch.sort(keys, stable=True).indices.to(torch.int32)
 
 
 def simplices(features: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -152,7 +160,7 @@ def build_lattice(features: Tensor) -> Lattice:
             pos = torch.searchsorted(codes, code).clamp_(max=M - 1)
             blur_index[axis, 1:, side + 1] = torch.where(codes[pos] == code, pos + 1, 0).to(torch.int32)
     flat = offsets.reshape(-1)
-    order = torch.sort(flat, stable=True).indices.to(torch.int32)
+    order = _stable_argsort(flat, M)
     bags = torch.zeros(M + 1, dtype=torch.int32, device=dev)
     bags[1:] = torch.bincount(flat, minlength=M + 1)[:-1].cumsum(0)
     blur_bags = torch.arange(0, 3 * (M + 1) + 1, 3, dtype=torch.int32, device=dev)
