@@ -12,7 +12,7 @@ from semmap.refine.checks import check_iterations, check_positive, check_probs, 
 from semmap.refine.kernels import DenseKernel, Messages, bilateral_features, dense_kernel, spatial_features
 
 UNARY_CLIP = 1e-5  # probabilities are clipped here before -log, as pydensecrf.utils.unary_from_softmax
-_SAFE_EXP = 60.0  # below this largest energy, exp(E - max E) is safe for every pixel (see normalise_exp)
+_SAFE_EXP = 60.0  # while every energy is below this, plain exp(E) is safe for every pixel (see normalise_exp)
 
 
 def normalise_exp(energy: Tensor) -> Tensor:

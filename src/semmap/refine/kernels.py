@@ -60,10 +60,9 @@ class Messages:
 
     def __init__(self, kernels: list[tuple[DenseKernel, float]]):
         self.kernels = [k for k, _ in kernels]
-        starts, offsets, weights = [], [], []
+        offsets, weights = [], []
         start = 0
         for kernel, weight in kernels:
-            starts.append(start)
             offsets.append(kernel.lattice.offsets + start)
             weights.append(kernel.slice_weights(weight))
             start += kernel.lattice.num_points + 1
