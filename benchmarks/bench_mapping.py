@@ -92,7 +92,7 @@ def iou(a: set, b: set) -> float:
 
 def bench_integration(scans, resolution: float) -> dict:
     occ = OccupancyModel()
-    rays = CoherentRays(finest_tail=1.0)
+    rays = CoherentRays()  # the defaults of map.coherence
     gen = torch.Generator().manual_seed(0)
     probs = [torch.softmax(torch.randn(s["points"].shape[0], 21, generator=gen), 1) for s in scans]
     rgb = [s["frame"].rgb.reshape(3, -1).T[s["valid"].reshape(-1)] for s in scans]

@@ -40,7 +40,7 @@ def scans(dataset):
 def built(seven_scenes):
     """The same three real frames in our map (exact and coherent ray casting) and in pyoctomap."""
     exact, coherent, tree = VoxelMap(RES, BayesFusion()), VoxelMap(RES, BayesFusion()), octomap_tree(RES)
-    rays = CoherentRays(finest_tail=1.0)
+    rays = CoherentRays()
     for f, valid, points in scans(seven_scenes):
         origin = f.T_wc[:3, 3]
         exact.integrate(origin, points)

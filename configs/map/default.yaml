@@ -27,7 +27,7 @@ coherence:
   strides: [8, 4, 2]
   window: 1.5
   margin: 1.0
-  flat_skip: 0.5
+  flat_skip: 4.0
   finest_tail: 1.0
 builders:
   single_view:

@@ -368,35 +368,42 @@ class CoherentRays:
     level (stride strides[k], then every pixel) starts `margin` voxels before the nearest surface that any
     valid pixel within window * (coarser stride) pixels of it sees, and no later than the depth where a
     voxel's image shrinks below the coarser stride. Rays near the image border traverse whole. Finest-level
-    rays whose window is flat (depth spread under flat_skip voxels) add nothing but their end voxel.
+    rays whose window is flat (depth spread under flat_skip voxels; inf: every one) add nothing but their end
+    voxel; the others traverse at most their last finest_tail voxels (None: from the window rule).
     """
 
     strides: tuple[int, ...] = (8, 4, 2)
     window: float = 1.5
     margin: float = 1.0
-    flat_skip: float = 0.5
-    finest_tail: float | None = None
+    flat_skip: float = 4.0
+    finest_tail: float | None = 1.0
 
     def starts(self, depth: Tensor, valid: Tensor, resolution: float, focal: float) -> Tensor:
         """(H,W) fraction of each pixel's ray (camera z depth (H,W) metres) before which it is skipped;
         1 = only its end voxel."""
         strides = tuple(int(s) for s in self.strides)
         H, W = depth.shape[-2:]
+        device = depth.device
         big = torch.finfo(depth.dtype).max
-        z = torch.where(valid, depth, torch.full_like(depth, big))
-        start = torch.zeros(H, W, dtype=depth.dtype, device=depth.device)
-        level = torch.full((H, W), len(strides), dtype=torch.int64, device=depth.device)  # finest: the rest
-        rows = torch.arange(H, device=depth.device)[:, None]
-        cols = torch.arange(W, device=depth.device)[None, :]
-        flat_index = (rows * W + cols).expand(H, W)[valid]
+        flat_valid = valid.reshape(-1).nonzero().squeeze(1)
+        rows = torch.div(flat_valid, W, rounding_mode="floor")
+        cols = flat_valid - rows * W
+        level = torch.full((H * W,), len(strides), dtype=torch.int64, device=device)  # finest: the rest
         for k in range(len(strides) - 1, -1, -1):  # coarser levels overwrite finer ones
             s = strides[k]
-            block = ((rows // s) * ((W + s - 1) // s) + cols // s).expand(H, W)[valid]
-            firsts = torch.full((((H + s - 1) // s) * ((W + s - 1) // s),), H * W, dtype=torch.int64,
-                                device=depth.device)
-            firsts.scatter_reduce_(0, block, flat_index, reduce="amin")
-            level.view(-1)[firsts[firsts < H * W]] = k
+            per_row = (W + s - 1) // s
+            block = torch.div(rows, s, rounding_mode="floor") * per_row + torch.div(cols, s, rounding_mode="floor")
+            firsts = torch.full((((H + s - 1) // s) * per_row,), H * W, dtype=torch.int64, device=device)
+            firsts.scatter_reduce_(0, block, flat_valid, reduce="amin")
+            level[firsts[firsts < H * W]] = k
+        level = level.reshape(H, W)
+        z = torch.where(valid, depth, torch.full_like(depth, big))
+        start = torch.zeros(H, W, dtype=depth.dtype, device=device)
         for k in range(1, len(strides) + 1):
+            here = level == k
+            if k == len(strides) and self.flat_skip == float("inf"):
+                start = torch.where(here, torch.ones_like(start), start)  # finest rays: only their end voxel
+                break
             coarser = strides[k - 1]
             r = max(1, int(round(self.window * coarser)))
             nearest = box_min(z, r)  # 0 beyond the image border: border rays traverse whole
@@ -407,7 +414,7 @@ class CoherentRays:
                 reach = torch.where((farthest - nearest) < self.flat_skip * resolution, depth, reach)
             if k == len(strides) and self.finest_tail is not None:
                 reach = torch.maximum(reach, depth - self.finest_tail * resolution)
-            start = torch.where(level == k, (reach / depth.clamp_min(1e-9)).clamp(0.0, 1.0), start)
+            start = torch.where(here, (reach / depth.clamp_min(1e-9)).clamp(0.0, 1.0), start)
         return torch.where(valid, start, torch.zeros_like(start))
 
 
