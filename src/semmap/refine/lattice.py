@@ -102,20 +102,25 @@ def simplices(features: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     rem0 = v * (d + 1)
     diff = elevated - rem0
     # rank[i] = #{j > i: diff_j > diff_i} + #{j < i: diff_j >= diff_i}  (pydensecrf's order for ties)
-    a, b = torch.triu_indices(d + 1, d + 1, 1, device=dev)  # the pairs a < b
-    less = (diff[a] < diff[b]).to(torch.int8)  # (pairs,N)
-    rank = torch.zeros(d + 1, N, dtype=torch.int8, device=dev).index_add_(0, a, less).index_add_(0, b, 1 - less)
+    rank = torch.zeros(d + 1, N, dtype=torch.int8, device=dev)
+    for a in range(d):
+        for b in range(a + 1, d + 1):
+            c = diff[a] < diff[b]
+            rank[a] += c
+            rank[b] += ~c
     rank = rank.to(torch.float32) + v.sum(0)
-    shift = ((rank < 0).to(torch.float32) - (rank >= d + 1).to(torch.float32)) * (d + 1)
-    rank += shift
-    rem0 += shift
-    bv = (elevated - rem0) * down
-    bary = torch.zeros(d + 2, N, device=dev)
-    index = (d - rank).long()
-    bary.scatter_add_(0, index, bv)
-    bary.scatter_add_(0, index + 1, -bv)
-    bary[0] += 1.0 + bary[d + 1]
-    return rem0, rank, bary[: d + 1]
+    # back onto the plane: ranks outside 0..d wrap around, moving rem0 by d+1 the other way
+    wrap = torch.floor(rank * down) * (d + 1)
+    rank -= wrap
+    rem0 -= wrap
+    diff += wrap
+    # barycentric weights (p.10 of Adams et al.): b[d - rank_i] += v_i, b[d - rank_i + 1] -= v_i, with
+    # v = diff / (d+1); d - rank is a permutation, so place v once and take differences
+    placed = torch.empty(d + 1, N, device=dev).scatter_(0, (d - rank).long(), diff * down)
+    bary = torch.empty(d + 1, N, device=dev)
+    bary[1:] = placed[1:] - placed[:-1]
+    bary[0] = 1.0 + placed[0] - placed[d]
+    return rem0, rank, bary
 
 
 def build_lattice(features: Tensor) -> Lattice:
