@@ -56,22 +56,44 @@ def dense_kernel(features: Tensor) -> DenseKernel:
 
 
 class Messages:
-    """sum_k w_k K~_k q for several kernels in one slicing pass (their lattices side by side)."""
+    """sum_k w_k K~_k q for several kernels at once: their lattices side by side in one table, so that each
+    iteration is one splat, one blur gather per lattice axis (identity for lattices with fewer axes) and one
+    slice, whatever the number of kernels."""
 
     def __init__(self, kernels: list[tuple[DenseKernel, float]]):
-        self.kernels = [k for k, _ in kernels]
-        offsets, weights = [], []
-        start = 0
-        for kernel, weight in kernels:
-            offsets.append(kernel.lattice.offsets + start)
-            weights.append(kernel.slice_weights(weight))
-            start += kernel.lattice.num_points + 1
-        offsets = torch.cat(offsets, 1)
+        lattices = [kernel.lattice for kernel, _ in kernels]
+        rows = [0]
+        for lat in lattices:
+            rows.append(rows[-1] + lat.num_points + 1)
+        entries = [0]
+        for lat in lattices:
+            entries.append(entries[-1] + lat.splat_points.numel())
+        self.splat_index = torch.cat([lat.splat_points for lat in lattices])
+        self.splat_bags = torch.cat([lat.splat_bags + e for lat, e in zip(lattices, entries)])
+        self.splat_weights = torch.cat([kernel.splat_weights for kernel, _ in kernels])
+        self.blur = []  # per axis: (index, weights) over the joint table in bags of 3
+        for axis in range(max(lat.dim for lat in lattices) + 1):
+            index, weights = [], []
+            for lat, r in zip(lattices, rows):
+                if axis <= lat.dim:
+                    index.append(lat.blur_index[axis] + r)
+                    weights.append(lat.blur_weights)
+                else:  # this lattice has no such axis: keep its values
+                    index.append(torch.arange(r, r + lat.num_points + 1, dtype=torch.int32,
+                                              device=lat.blur_index.device).repeat_interleave(3))
+                    weights.append(torch.tensor([1.0, 0.0, 0.0], device=lat.blur_weights.device)
+                                   .repeat(lat.num_points + 1))
+            self.blur.append((torch.cat(index), torch.cat(weights)))
+        self.blur_bags = torch.arange(0, 3 * rows[-1] + 1, 3, dtype=torch.int32, device=self.splat_index.device)
+        offsets = torch.cat([kernel.lattice.offsets + r for (kernel, _), r in zip(kernels, rows)], 1)
         self.index = offsets.reshape(-1)  # flat, with explicit bag starts: faster than a 2-D input
         self.bags = torch.arange(0, offsets.numel() + 1, offsets.shape[1], dtype=offsets.dtype, device=offsets.device)
-        self.weights = torch.cat(weights, 1).reshape(-1)
+        self.weights = torch.cat([kernel.slice_weights(weight) for kernel, weight in kernels], 1).reshape(-1)
 
     def __call__(self, q: Tensor) -> Tensor:
-        table = torch.cat([kernel.lattice_values(q) for kernel in self.kernels], 0)
+        table = F.embedding_bag(self.splat_index, q, self.splat_bags, mode="sum", per_sample_weights=self.splat_weights)
+        for index, weights in self.blur:
+            table = F.embedding_bag(index, table, self.blur_bags, mode="sum", per_sample_weights=weights,
+                                    include_last_offset=True)
         return F.embedding_bag(self.index, table, self.bags, mode="sum", per_sample_weights=self.weights,
                                include_last_offset=True)

@@ -59,16 +59,19 @@ class Lattice:
         return 1.0 / (1.0 + 2.0 ** (-self.dim))
 
 
-def _unique(codes: Tensor) -> tuple[Tensor, Tensor]:
-    """Sorted unique codes (U,) and the inverse (K,); runs of equal neighbours are collapsed first (cheap)."""
+def _unique(codes: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Sorted unique codes (U,), the inverse (K,) and one position (U,) of each code in `codes`; runs of equal
+    neighbours are collapsed first (cheap)."""
     start = torch.ones_like(codes, dtype=torch.bool)
     start[1:] = codes[1:] != codes[:-1]
-    runs = codes[start]
-    found, run_inverse = torch.unique(runs, sorted=False, return_inverse=True)
+    where = start.nonzero()[:, 0]
+    found, run_inverse = torch.unique(codes[where], sorted=False, return_inverse=True)
     ordered, order = found.sort()
     rank = torch.empty_like(order)
     rank[order] = torch.arange(order.numel(), device=codes.device)
-    return ordered, rank[run_inverse][start.cumsum(0) - 1]
+    run_inverse = rank[run_inverse]
+    position = torch.empty_like(order).scatter_(0, run_inverse, where)
+    return ordered, run_inverse[start.cumsum(0) - 1], position
 
 
 def elevation_matrix(d: int, device=None) -> Tensor:
@@ -143,9 +146,8 @@ def build_lattice(features: Tensor) -> Lattice:
     base = ((corner - lo[:, None]) * stride[:, None]).sum(0)  # (N,) code of each point's 0-coloured vertex
     irank = rank.long()
     rank_code = (irank[:d] * torch.tensor([(d + 1) ** i for i in range(d)], device=dev)[:, None]).sum(0)
-    s_codes, s_inverse = _unique(base * (d + 1) ** d + rank_code)  # one code per distinct simplex
+    s_codes, s_inverse, rep = _unique(base * (d + 1) ** d + rank_code)  # one code per distinct simplex
     S = s_codes.shape[0]
-    rep = torch.empty(S, dtype=torch.int64, device=dev).scatter_(0, s_inverse, torch.arange(N, device=dev))
     s_base, s_rank = base.index_select(0, rep), irank[:d].index_select(1, rep)  # (S,), (d,S)
     # vertex r: k_i = rem0_i + canonical[r, rank_i], canonical[r, k] = r - (d+1) [k > d - r]
     total = int(stride.sum())
@@ -153,7 +155,7 @@ def build_lattice(features: Tensor) -> Lattice:
     for r in range(d + 1):
         wrapped = ((s_rank > d - r).long() * stride[:, None]).sum(0)
         vertex[:, r] = s_base + r * total - (d + 1) * wrapped
-    codes, v_inverse = _unique(vertex.reshape(-1))
+    codes, v_inverse, _ = _unique(vertex.reshape(-1))
     M = codes.shape[0]
     vertex_point = (v_inverse.view(S, d + 1) + 1).to(torch.int32)  # (S,d+1), 1-based
     offsets = vertex_point[s_inverse]  # (N,d+1)
