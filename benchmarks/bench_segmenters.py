@@ -2,7 +2,9 @@
 LR-ASPP / DeepLabv3 MobileNetV3-Large (random weights) as references, training crops/s (224x224, batch 32),
 peak memory, and achieved GFLOP/s against this machine's measured matrix-multiply rate.
 
-Each measurement runs in a fresh process (so its peak resident memory is its own).
+Each measurement runs in a fresh process (so its peak resident memory is its own). Denormal floats are
+flushed to zero in PyTorch and onnxruntime alike: random weights drive activations into the denormal range,
+where x86 arithmetic is tens of times slower, which would measure the CPU's denormal path, not the models.
 """
 
 from __future__ import annotations
@@ -33,15 +35,26 @@ def _peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux: kilobytes
 
 
-def _time_ms(fn, min_reps: int = 3, min_seconds: float = 2.0, max_reps: int = 20) -> float:
-    """Median wall time of fn() in ms after one warm-up call."""
+def _setup_torch():
+    import torch
+
+    torch.set_num_threads(THREADS)
+    torch.set_flush_denormal(True)
+
+
+def _time_ms(fn, min_reps: int = 3, min_seconds: float = 2.0, max_reps: int = 20, best: bool = True) -> float:
+    """Best (default) or median wall time of fn() in ms after one warm-up call.
+
+    The best of several runs: on a CPU shared with other jobs, OpenMP threads that lose their core for a
+    moment make single runs many times slower, and the fastest run is the one closest to the code's cost.
+    """
     fn()
     times, start = [], time.perf_counter()
     while len(times) < min_reps or (time.perf_counter() - start < min_seconds and len(times) < max_reps):
         t = time.perf_counter()
         fn()
         times.append(1000 * (time.perf_counter() - t))
-    return statistics.median(times)
+    return min(times) if best else statistics.median(times)
 
 
 def _build(name: str):
@@ -72,12 +85,12 @@ def _infer(name: str, size: tuple[int, int], onnx: bool) -> dict:
     import torch
     from torch.utils.flop_counter import FlopCounterMode
 
-    torch.set_num_threads(THREADS)
+    _setup_torch()
     base = _peak_mb()
     model, channels = _build(name)
     x = torch.rand(1, channels, *size) * 2 - 1
     with torch.no_grad():
-        eager = _time_ms(lambda: model(x), min_seconds=3.0 if name != "pspnet50" else 0.0)
+        eager = _time_ms(lambda: model(x), min_reps=5, min_seconds=3.0 if name != "pspnet50" else 0.0)
         counter = FlopCounterMode(display=False)
         with counter:
             model(x)
@@ -89,21 +102,22 @@ def _infer(name: str, size: tuple[int, int], onnx: bool) -> dict:
 
         with tempfile.TemporaryDirectory() as tmp:
             path = export_onnx(model, Path(tmp) / "model.onnx", torch.zeros(1, channels, 64, 64))
-            session = ort_session(path, threads=THREADS)
+            session = ort_session(path, threads=THREADS, denormal_as_zero=True)
             feed = {"rgbd": x.numpy()}
-            result["ort_ms"] = _time_ms(lambda: session.run(None, feed), min_seconds=3.0 if name != "pspnet50" else 0.0)
+            result["ort_ms"] = _time_ms(lambda: session.run(None, feed), min_reps=5,
+                                        min_seconds=3.0 if name != "pspnet50" else 0.0)
         result["ort_gflops"] = result["gflop"] / (result["ort_ms"] / 1000)
         result["ort_speedup"] = eager / result["ort_ms"]
     return result
 
 
-def _train(name: str, batch: int, crop: int = 224, steps: int = 2) -> dict:
+def _train(name: str, batch: int, crop: int = 224, steps: int = 3) -> dict:
     import torch
     import torch.nn.functional as F
 
     from semmap.lit.losses import weighted_cross_entropy
 
-    torch.set_num_threads(THREADS)
+    _setup_torch()
     base = _peak_mb()
     model, channels = _build(name)
     net = model.net.train()
@@ -120,14 +134,22 @@ def _train(name: str, batch: int, crop: int = 224, steps: int = 2) -> dict:
         loss.backward()
         optimizer.step()
 
-    ms = _time_ms(step, min_reps=steps, min_seconds=0.0, max_reps=steps)
-    return {"batch": batch, "crop": crop, "step_ms": ms, "crops_per_s": batch / (ms / 1000), "peak_mb": _peak_mb() - base}
+    ms = _time_ms(step, min_reps=steps, min_seconds=0.0, max_reps=steps)  # best of `steps` steps
+    peak = _peak_mb() - base
+    from torch.utils.flop_counter import FlopCounterMode
+
+    counter = FlopCounterMode(display=False)
+    with counter:
+        step()
+    gflops = counter.get_total_flops() / 1e9 / (ms / 1000)
+    return {"batch": batch, "crop": crop, "step_ms": ms, "crops_per_s": batch / (ms / 1000), "peak_mb": peak,
+            "gflops": gflops}
 
 
 def _matmul_gflops(n: int = 2048) -> float:
     import torch
 
-    torch.set_num_threads(THREADS)
+    _setup_torch()
     a, b = torch.randn(n, n), torch.randn(n, n)
     ms = _time_ms(lambda: a @ b, min_reps=5, min_seconds=2.0)
     return 2 * n ** 3 / (ms / 1000) / 1e9
@@ -153,6 +175,7 @@ def run() -> dict:
     for name, batch in (("mobilenet_rgbd_w05", 32), ("mobilenet_rgbd_w1", 32), ("pspnet_mbv2", 32), ("pspnet50", 8)):
         print(f"training {name} batch {batch} ...", flush=True)
         training[name] = _call(_train, name, batch)
+        training[name]["vs_matmul"] = training[name]["gflops"] / matmul
     lraspp = inference["lraspp_mobilenet_v3_large"]
     goals = {
         "ort_speedup_at_least_1.5": {n: inference[n]["ort_speedup"] >= 1.5 for n in OURS},
@@ -169,7 +192,7 @@ def run() -> dict:
                    f"vs LR-ASPP at 640x480 eager {lraspp['eager_ms']:.1f} ms, ORT {lraspp['ort_ms']:.1f} ms")
     for name, r in training.items():
         summary.append(f"training {name}: {r['crops_per_s']:.2f} crops/s (224x224, batch {r['batch']}), "
-                       f"peak {r['peak_mb']:.0f} MB")
+                       f"{r['gflops']:.1f} GFLOP/s ({100 * r['vs_matmul']:.0f}% of matmul), peak {r['peak_mb']:.0f} MB")
     summary.append(f"goals: {goals}")
     return {"threads": THREADS, "image_size": list(FULL), "matmul_gflops": matmul, "inference": inference,
             "mobilenet_rgbd_w05_r05": half, "training": training, "goals": goals, "summary": summary}

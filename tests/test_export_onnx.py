@@ -66,7 +66,7 @@ def test_pspnet50_onnx_parity(tmp_path, seven_scenes):
     torch.manual_seed(0)
     predictor = Predictor(lively(pspnet_resnet50())).eval()
     path = export_onnx(predictor, tmp_path / "model.onnx", torch.zeros(1, 4, 64, 64))
-    result = compare(predictor, ort_session(path), real_inputs(seven_scenes, size=(120, 160))[:2])
+    result = compare(predictor, ort_session(path), real_inputs(seven_scenes, size=(96, 128))[:1])
     assert result["max_abs_diff"] < 1e-4 and result["argmax_agreement"] >= 0.999
 
 

@@ -134,7 +134,7 @@ def test_search_summary_table_and_best_setting(tmp_path):
 @pytest.mark.slow
 def test_hparams_search_multirun_writes_the_summary(tmp_path, synthetic):
     out = tmp_path / "search"
-    result = run_cli("train.py", ["hparams_search=random_lr_wd", "search.trial=range(0,2)", "data.every_n=20",
+    result = run_cli("train.py", ["hparams_search=random_lr_wd", "search.trial=range(0,2)", "data.every_n=30",
                                   "data.image_size=[60,80]", "datamodule.crop_size=[48,48]", "datamodule.num_workers=0",
                                   "datamodule.batch_size=4", "trainer.max_steps=2", "trainer.val_check_interval=2",
                                   "trainer.enable_progress_bar=false", "task.test=false", f"output_dir={out}"])

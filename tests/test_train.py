@@ -106,8 +106,9 @@ def test_segmentation_and_export_tasks_on_the_trained_checkpoint(trained, tmp_pa
     from semmap.tasks import export_onnx, segmentation
 
     best = trained["resumed"]["best_checkpoint"]
-    cfg = compose_cfg("evaluate", ["task=segmentation", f"ckpt_path={best}", "data.every_n=3",
-                                   "data.image_size=[120,160]", "task.split=test", "task.examples=2"], tmp_path / "seg")
+    overrides = ["task=segmentation", f"ckpt_path={best}", "data.every_n=3", "data.image_size=[120,160]",
+                 "task.split=test", "task.examples=2", "task.refine=null"]
+    cfg = compose_cfg("evaluate", overrides, tmp_path / "seg")
     (tmp_path / "seg").mkdir()
     report = segmentation.run(cfg, tmp_path / "seg")
     saved = json.loads((tmp_path / "seg" / "report.json").read_text())

@@ -11,3 +11,4 @@ trainer:
   max_steps: 20
   val_check_interval: 20
   limit_val_batches: 10
+  limit_test_batches: 10

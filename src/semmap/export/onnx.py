@@ -32,11 +32,16 @@ def export_onnx(module: nn.Module, path: str | Path, example: Tensor, opset: int
     return Path(path)
 
 
-def ort_session(path: str | Path, threads: int = 2):
-    """An onnxruntime CPU session with `threads` intra-op threads and full graph optimisation."""
+def ort_session(path: str | Path, threads: int = 2, denormal_as_zero: bool = False):
+    """An onnxruntime CPU session with `threads` intra-op threads and full graph optimisation.
+
+    denormal_as_zero flushes denormal floats (as torch.set_flush_denormal(True) does for eager PyTorch).
+    """
     import onnxruntime as ort
 
     options = ort.SessionOptions()
+    if denormal_as_zero:
+        options.add_session_config_entry("session.set_denormal_as_zero", "1")
     options.intra_op_num_threads = int(threads)
     options.inter_op_num_threads = 1
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
