@@ -127,7 +127,8 @@ def run() -> dict:
     summary.append("  acc gain pts  : pydensecrf " + " ".join(f"{100 * v:+.2f}" for v in
                                                                result["acc_gain"]["pydensecrf"].values())
                    + " | fast " + " ".join(f"{100 * v:+.2f}" for v in result["acc_gain"]["fast"].values()))
-    summary.append(f"fast at I=5 (best of its thread settings, min): {fast5:.0f} ms ({'under' if fast5 < GOAL_MS else 'NOT under'}"
+    verdict = "under" if fast5 < GOAL_MS else "NOT under"
+    summary.append(f"fast at I=5 (best of its thread settings, min): {fast5:.0f} ms ({verdict}"
                    f" the {GOAL_MS:.0f} ms goal), {speedup[5]:.2f}x pydensecrf; first call (builds the spatial kernel) "
                    f"{result['fast_cold_ms']:.0f} ms")
     if "fast_cuda" in ms:

@@ -277,6 +277,7 @@ def test_segmentation_task_crf_options(checkpoint, tmp_path):
     md = (tmp_path / "t" / "report.md").read_text()
     assert md.count("| Pre-CRF |") == 1 and md.count(" / ") >= 4
     with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
-        cfg = compose(config_name="evaluate", overrides=["task=crf_table", f"reports=[{tmp_path / 'c' / 'report.json'}]"])
+        cfg = compose(config_name="evaluate",
+                      overrides=["task=crf_table", f"reports=[{tmp_path / 'c' / 'report.json'}]"])
     with pytest.raises(DataError, match="no pre_crf"):
         crf_table.run(cfg, tmp_path / "t2")

@@ -204,8 +204,8 @@ def slice_(lattice: Lattice, values: Tensor, scale: Tensor | None = None) -> Ten
         weights = weights * scale[:, None]
     N, k = lattice.offsets.shape
     bags = torch.arange(0, N * k + 1, k, dtype=lattice.offsets.dtype, device=values.device)
-    return F.embedding_bag(lattice.offsets.reshape(-1), values, bags, mode="sum", per_sample_weights=weights.reshape(-1),
-                           include_last_offset=True)
+    return F.embedding_bag(lattice.offsets.reshape(-1), values, bags, mode="sum",
+                           per_sample_weights=weights.reshape(-1), include_last_offset=True)
 
 
 def gaussian_filter(lattice: Lattice, values: Tensor) -> Tensor:

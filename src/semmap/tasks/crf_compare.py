@@ -126,7 +126,8 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     rows = []
     for I in iterations:
         k = str(I)
-        rows.append([I, pct(report["agreement"][k], 2), num(report["ms"]["pydensecrf"][k]), num(report["ms"]["fast"][k]),
+        rows.append([I, pct(report["agreement"][k], 2), num(report["ms"]["pydensecrf"][k]),
+                     num(report["ms"]["fast"][k]),
                      pct(report["acc_gain"]["pydensecrf"][k], 2), pct(report["acc_gain"]["fast"][k], 2)])
     headers = ["I", "agreement %", "pydensecrf ms", "fast ms", "pydensecrf gain (points)", "fast gain (points)"]
     md = ["# CRF backends: fast against pydensecrf", "",
