@@ -66,8 +66,10 @@ def test_pspnet50_onnx_parity(tmp_path, seven_scenes):
     torch.manual_seed(0)
     predictor = Predictor(lively(pspnet_resnet50())).eval()
     path = export_onnx(predictor, tmp_path / "model.onnx", torch.zeros(1, 4, 64, 64))
-    result = compare(predictor, ort_session(path), real_inputs(seven_scenes, size=(96, 128))[:1])
+    result = compare(predictor, ort_session(path), real_inputs(seven_scenes, size=(96, 128))[:1], float64=True)
     assert result["max_abs_diff"] < 1e-4 and result["argmax_agreement"] >= 0.999
+    assert result["reference"] == "pytorch float64" and result["float32"]["max_abs_diff"] < 1e-3
+    assert result["torch_float32_vs_float64"] > 0  # PyTorch's float32 run is itself off the exact value
 
 
 def test_a_failed_export_leaves_no_file(tmp_path):

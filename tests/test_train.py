@@ -129,6 +129,9 @@ def test_segmentation_and_export_tasks_on_the_trained_checkpoint(trained, tmp_pa
     export_onnx.run(cfg, tmp_path / "onnx")
     onnx_report = json.loads((tmp_path / "onnx" / "report.json").read_text())
     assert onnx_report["onnx_max_abs_diff"] < 1e-4 and onnx_report["onnx_argmax_agreement"] >= 0.999
+    assert onnx_report["passed"] and onnx_report["reference"] == "pytorch float64"
+    # against PyTorch's own float32 run: float32 round-off only (a few 1e-5 relative to the logits)
+    assert onnx_report["float32_max_abs_diff"] < 1e-3 and onnx_report["float32_argmax_agreement"] >= 0.999
     assert onnx_report["dims"]["rgbd"] == ["batch", 4, "height", "width"]
     assert len(onnx_report["frames"]["frames"]) == 3 and onnx_report["frames"]["per_input"][0]["shape"] == [1, 4, 480, 640]
 

@@ -13,5 +13,7 @@ task:
   random_shapes: [[1, 480, 640], [2, 240, 320], [1, 131, 97]]   # [B, H, W] of fresh random inputs
   frames: 4                  # real frames of data= checked too (0 = none)
   threads: 2                 # onnxruntime intra-op threads and torch threads
+  reference: float64         # PyTorch reference precision: float64 = the network's exact value, so the figures
+                             # measure the export's own error; float32 differences are reported beside them
   max_abs_diff: 1.0e-4
   min_argmax_agreement: 0.999

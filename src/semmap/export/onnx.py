@@ -59,24 +59,47 @@ def dynamic_dims(path: str | Path) -> dict[str, list]:
     return dims
 
 
-def compare(module: nn.Module, session, inputs: list[Tensor]) -> dict:
+def _agreement(a: np.ndarray, b: np.ndarray) -> int:
+    return int((a.argmax(axis=1) == b.argmax(axis=1)).sum())
+
+
+def compare(module: nn.Module, session, inputs: list[Tensor], float64: bool = False) -> dict:
     """PyTorch vs onnxruntime on each (B,C,H,W) input: max |logit difference| and argmax agreement.
 
-    Returns {'max_abs_diff', 'argmax_agreement' (pooled over all pixels), 'per_input': [...]}.
+    With float64, the reference is the same module evaluated in float64 (the network's exact value, so the
+    figures measure the export's own float32 error rather than the sum of two float32 round-offs), and the
+    float32 comparison is reported beside it. Returns {'max_abs_diff', 'argmax_agreement' (pooled over all
+    pixels), 'reference', 'float32': {...}, 'torch_float32_vs_float64' (with float64), 'per_input': [...]}.
     """
-    per_input, agree, total, worst = [], 0, 0, 0.0
+    import copy
+
     module = module.eval()
+    exact = copy.deepcopy(module).double() if float64 else None
+    per_input, stats = [], {"agree": 0, "agree32": 0, "pixels": 0, "diff": 0.0, "diff32": 0.0, "noise": 0.0}
     for x in inputs:
         with torch.no_grad():
-            ref = module(x).numpy()
+            ref32 = module(x).numpy()
+            ref = exact(x.double()).numpy() if exact is not None else ref32
         out = session.run([OUTPUT], {INPUT: x.numpy().astype(np.float32)})[0]
-        if out.shape != ref.shape:
-            raise AssertionError(f"onnxruntime gave {out.shape}, PyTorch {ref.shape}")
-        diff = float(np.abs(out - ref).max())
-        same = int((out.argmax(axis=1) == ref.argmax(axis=1)).sum())
-        pixels = ref.shape[0] * ref.shape[2] * ref.shape[3]
-        per_input.append({"shape": list(x.shape), "max_abs_diff": diff, "argmax_agreement": same / pixels,
-                          "max_abs_logit": float(np.abs(ref[:, 1:]).max())})
-        agree, total, worst = agree + same, total + pixels, max(worst, diff)
-    return {"max_abs_diff": worst, "argmax_agreement": agree / total if total else float("nan"),
-            "per_input": per_input}
+        if out.shape != ref32.shape:
+            raise AssertionError(f"onnxruntime gave {out.shape}, PyTorch {ref32.shape}")
+        row = {"shape": list(x.shape), "max_abs_diff": float(np.abs(out - ref).max()),
+               "argmax_agreement": _agreement(out, ref) / (ref.shape[0] * ref.shape[2] * ref.shape[3]),
+               "float32_max_abs_diff": float(np.abs(out - ref32).max()),
+               "max_abs_logit": float(np.abs(ref32[:, 1:]).max())}
+        stats["agree"] += _agreement(out, ref)
+        stats["agree32"] += _agreement(out, ref32)
+        stats["pixels"] += ref.shape[0] * ref.shape[2] * ref.shape[3]
+        stats["diff"], stats["diff32"] = max(stats["diff"], row["max_abs_diff"]), max(stats["diff32"], row["float32_max_abs_diff"])
+        if exact is not None:
+            row["torch_float32_vs_float64"] = float(np.abs(ref32 - ref).max())
+            stats["noise"] = max(stats["noise"], row["torch_float32_vs_float64"])
+        per_input.append(row)
+    pixels = stats["pixels"] or 1
+    result = {"max_abs_diff": stats["diff"], "argmax_agreement": stats["agree"] / pixels,
+              "reference": "pytorch float64" if exact is not None else "pytorch float32",
+              "float32": {"max_abs_diff": stats["diff32"], "argmax_agreement": stats["agree32"] / pixels}}
+    if exact is not None:
+        result["torch_float32_vs_float64"] = stats["noise"]
+    result["per_input"] = per_input
+    return result

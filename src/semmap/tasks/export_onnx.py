@@ -52,26 +52,34 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     session = ort_session(path, threads=int(cfg.task.threads))
     torch.set_num_threads(int(cfg.task.threads))
 
-    checks = {"random": compare(predictor, session, random_inputs(cfg.task.random_shapes, seed=int(cfg.seed or 0)))}
+    if cfg.task.reference not in ("float64", "float32"):
+        raise ConfigError(f"task.reference must be float64 or float32, got {cfg.task.reference!r}")
+    float64 = cfg.task.reference == "float64"
+    checks = {"random": compare(predictor, session, random_inputs(cfg.task.random_shapes, seed=int(cfg.seed or 0)),
+                                float64=float64)}
     if int(cfg.task.frames) > 0:
         inputs, names = frame_inputs(instantiate(cfg.data.dataset), int(cfg.task.frames), meta["max_depth"])
         for x in inputs:
             check_input(net, x)
-        checks["frames"] = compare(predictor, session, inputs)
+        checks["frames"] = compare(predictor, session, inputs, float64=float64)
         checks["frames"]["frames"] = names
     worst = max(c["max_abs_diff"] for c in checks.values())
     agreement = min(c["argmax_agreement"] for c in checks.values())
     passed = worst < float(cfg.task.max_abs_diff) and agreement >= float(cfg.task.min_argmax_agreement)
     report = {"onnx": str(path), "checkpoint": str(cfg.ckpt_path), "arch": meta["arch"],
               "onnx_max_abs_diff": worst, "onnx_argmax_agreement": agreement, "passed": passed,
+              "reference": checks["random"]["reference"],
+              "float32_max_abs_diff": max(c["float32"]["max_abs_diff"] for c in checks.values()),
+              "float32_argmax_agreement": min(c["float32"]["argmax_agreement"] for c in checks.values()),
               "thresholds": {"max_abs_diff": float(cfg.task.max_abs_diff),
                              "min_argmax_agreement": float(cfg.task.min_argmax_agreement)},
               "dims": dynamic_dims(path), "opset": int(cfg.task.opset), "file_mb": path.stat().st_size / 2 ** 20,
               "data": cfg.data.name, **checks}
     write_json_atomic(output_dir / "report.json", report)
-    print(f"{path}: max |logit diff| {worst:.2e}, argmax agreement {100 * agreement:.3f}% "
-          f"({'passed' if passed else 'FAILED'}: < {cfg.task.max_abs_diff:g}, >= "
-          f"{100 * float(cfg.task.min_argmax_agreement):g}%)")
+    print(f"{path}: against {report['reference']}: max |logit diff| {worst:.2e}, argmax agreement "
+          f"{100 * agreement:.3f}% ({'passed' if passed else 'FAILED'}: < {cfg.task.max_abs_diff:g}, >= "
+          f"{100 * float(cfg.task.min_argmax_agreement):g}%); against pytorch float32: "
+          f"{report['float32_max_abs_diff']:.2e}, {100 * report['float32_argmax_agreement']:.3f}%")
     if not passed:
         print(f"error: ONNX output differs from PyTorch beyond the thresholds; see {output_dir / 'report.json'}",
               file=sys.stderr)

@@ -7,6 +7,7 @@ The frame loop `evaluate_frames` is the seam for refinement: given `refine(probs
 from __future__ import annotations
 
 import logging
+import statistics
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,9 +50,12 @@ class FrameEvaluation:
 
     @property
     def ms_per_frame(self) -> float | None:
-        """Mean network time per frame (the first frame, a warm-up, is left out when there are others)."""
+        """Median network time per frame (the first frame, a warm-up, is left out when there are others).
+
+        The median, not the mean: on a CPU shared with other jobs a few frames can take many times longer.
+        """
         times = self.ms_net[1:] or self.ms_net
-        return sum(times) / len(times) if times else None
+        return float(statistics.median(times)) if times else None
 
     @property
     def refine_ms_per_frame(self) -> float | None:
