@@ -39,8 +39,9 @@ datamodule:
   flip: true
   train_samples_per_epoch: null
 
-module:
+module:                  # built by the train task with the net, optimizer and scheduler above
   _target_: semmap.lit.segmentation.SegmentationModule
+  _partial_: true
   num_classes: ${num_classes}
   max_depth: ${data.max_depth}
   image_size: ${data.image_size}

@@ -8,6 +8,10 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+# Tests use the first five synthetic scenes (one room of each kind; the same as the first five of the default ten),
+# so a fresh machine renders half as much. Pass TEST_SCENES wherever a test builds the synthetic data itself.
+TEST_SCENES = 5
+SYNTHETIC_OVERRIDE = f"data.num_scenes={TEST_SCENES}"
 SHARED_DATA = Path(os.environ.get("SEMMAP_SHARED_DATA", REPO.parent / "shared" / "data"))
 
 
@@ -21,10 +25,10 @@ def shared_path(*parts: str) -> Path:
 
 @pytest.fixture(scope="session")
 def synthetic():
-    """The default synthetic scenes (rendered once into the cache on first use)."""
+    """The first five default synthetic scenes (rendered once into the cache on first use)."""
     from semmap.data.synthetic import SyntheticScenes
 
-    return SyntheticScenes(progress=False)
+    return SyntheticScenes(num_scenes=TEST_SCENES, progress=False)
 
 
 @pytest.fixture(scope="session")

@@ -5,12 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import torch
 import yaml
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from conftest import REPO, SHARED_DATA, shared_path
+from semmap.tasks.search import register_resolvers
+
+from conftest import REPO, SHARED_DATA, SYNTHETIC_OVERRIDE, shared_path
 
 CONFIGS = REPO / "configs"
 PRIMARY = [p.stem for p in sorted(CONFIGS.glob("*.yaml"))]
@@ -59,6 +62,7 @@ def buildable_nodes(node, path: str = ""):
 
 
 def compose_with(primary: str, overrides: list[str]) -> DictConfig:
+    register_resolvers()  # as the entry points do
     with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
         return compose(config_name=primary, overrides=overrides)
 
@@ -81,9 +85,13 @@ def test_compose_and_instantiate(group, option, scannet_root, tum_root):
         overrides.append(f"data={data_option}")
     if roots[data_option] is not None:
         overrides.append(f"data.root={roots[data_option]}")
+    else:
+        overrides.append(SYNTHETIC_OVERRIDE)
     cfg = compose_with(primary, overrides)
     built = 0
     for path, node in buildable_nodes(cfg):
+        if node.get("accelerator") in ("gpu", "cuda") and not torch.cuda.is_available():
+            continue  # composes (above); building a GPU trainer needs a GPU
         obj = instantiate(node)
         assert obj is not None, path
         built += 1

@@ -11,7 +11,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from conftest import REPO
+from conftest import REPO, SYNTHETIC_OVERRIDE, TEST_SCENES
 from semmap.errors import ConfigError
 from semmap.refine import FastDenseCRF, PyDenseCRF, labels
 from semmap.refine.search import PARAMS, candidates, check_ranges
@@ -40,7 +40,7 @@ def val_frames():
     """Two frames of each of two synthetic scenes at 240x320, with unaries made from their ground truth."""
     from semmap.data.synthetic import SyntheticScenes
 
-    dataset = SyntheticScenes(progress=False, image_size=(240, 320))
+    dataset = SyntheticScenes(num_scenes=TEST_SCENES, progress=False, image_size=(240, 320))
     frames = []
     for i in select_frames(dataset.select_scenes(dataset.scenes[-2:]), per_scene=2):
         frame = dataset.select_scenes(dataset.scenes[-2:])[i]
@@ -129,8 +129,8 @@ def test_compare_reports_agreement_time_and_gain_per_backend(val_frames):
 
 def evaluate(*overrides: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "OMP_NUM_THREADS": "1"}  # the machine is shared: no spinning threads
-    return subprocess.run([sys.executable, str(REPO / "evaluate.py"), *overrides], cwd=REPO, capture_output=True,
-                          text=True, timeout=600, env=env)
+    return subprocess.run([sys.executable, str(REPO / "evaluate.py"), *overrides, SYNTHETIC_OVERRIDE], cwd=REPO,
+                          capture_output=True, text=True, timeout=600, env=env)
 
 
 @pytest.fixture(scope="module")
@@ -139,7 +139,7 @@ def checkpoint(tmp_path_factory):
     from semmap.models.builders import mobilenet_rgbd
     from semmap.models.checkpoint import save_segmenter
 
-    scenes = SyntheticScenes(progress=False).scenes
+    scenes = SyntheticScenes(num_scenes=TEST_SCENES, progress=False).scenes
     torch.manual_seed(0)
     path = tmp_path_factory.mktemp("ckpt") / "tiny.ckpt"
     return save_segmenter(mobilenet_rgbd(width_mult=0.25), path, max_depth=10.0,
@@ -241,7 +241,7 @@ def test_segmentation_task_reports_pre_and_post_crf(checkpoint, tmp_path):
     assert saved["crf"] == "FastDenseCRF, I=3" and saved["overall_acc"] == saved["pre_crf"]["overall_acc"]
     # the post-CRF block is the metrics of the refined labels of the same frames, recomputed here
     net, meta = load_segmenter(checkpoint)
-    dataset = SyntheticScenes(progress=False, image_size=(96, 128), every_n=20).select_scenes(["scene0003_00"])
+    dataset = SyntheticScenes(num_scenes=TEST_SCENES, progress=False, image_size=(96, 128), every_n=20).select_scenes(["scene0003_00"])
     frames = segment_frames(net, dataset, list(range(len(dataset))), meta["max_depth"], progress=False)
     crf = FastDenseCRF(iterations=3, bilateral_srgb=5)
     cm = sum(confusion_matrix(labels(crf(f.probs.float() / f.probs.float().sum(0), f.rgb)), f.label) for f in frames)

@@ -11,7 +11,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from conftest import REPO
+from conftest import REPO, SYNTHETIC_OVERRIDE, TEST_SCENES
 
 SCENE = "scene0000_00"
 SIZE = [240, 320]
@@ -46,7 +46,7 @@ class CachedScene:
 def scene(synthetic):
     from semmap.data.synthetic import SyntheticScenes
 
-    dataset = SyntheticScenes(scenes=[SCENE], image_size=SIZE, progress=False)
+    dataset = SyntheticScenes(num_scenes=TEST_SCENES, scenes=[SCENE], image_size=SIZE, progress=False)
     return CachedScene([dataset[i] for i in range(len(dataset))])
 
 
@@ -107,7 +107,7 @@ def test_bayesian_fusion_beats_single_view_under_salt_and_pepper(scene, tmp_path
 def test_cli_report_with_orb_poses_and_multi_view(tmp_path):
     """The command of the issue, end to end, with every method: report.json keys, maps, pages and figures."""
     out = tmp_path / "run"
-    cmd = [sys.executable, "evaluate.py", "task=maps", "data=synthetic", f"task.scenes=[{SCENE}]",
+    cmd = [sys.executable, "evaluate.py", "task=maps", "data=synthetic", SYNTHETIC_OVERRIDE, f"task.scenes=[{SCENE}]",
            f"data.image_size=[{SIZE[0]},{SIZE[1]}]", "poses=orb", "labels=gt_noisy", "labels.noise=salt_pepper", "labels.level=0.3",
            "map.methods=[single_view,multi_view,bayes,max]", "map.resolutions=[0.04,0.08]", "map.skip=2",
            "task.progress=false", "task.inference_eval_frames=4", "task.heldout_frames=4", "task.threads=1",
@@ -174,7 +174,7 @@ def test_frames_without_pose_and_teleports_are_skipped_and_counted(scene, tmp_pa
 
 
 def test_bad_input_is_refused_with_one_line(tmp_path):
-    result = subprocess.run([sys.executable, "evaluate.py", "task=maps", "data=synthetic", f"task.scenes=[{SCENE}]",
+    result = subprocess.run([sys.executable, "evaluate.py", "task=maps", "data=synthetic", SYNTHETIC_OVERRIDE, f"task.scenes=[{SCENE}]",
                              "labels=files", f"output_dir={tmp_path / 'o'}"],
                             cwd=REPO, capture_output=True, text=True, timeout=300)
     assert result.returncode == 2, result.stderr[-1500:]

@@ -12,6 +12,7 @@ from semmap.models import mobilenet_rgbd, pspnet_mobilenet_v2, save_segmenter
 from semmap.tasks.search import loguniform, summarize
 from semmap.tasks.segmentation import evaluate_frames, select_split
 
+from conftest import SYNTHETIC_OVERRIDE
 from test_train import compose_cfg, run_cli
 
 
@@ -89,7 +90,7 @@ def test_compare_models_writes_the_papers_table(tmp_path, synthetic):
     b = save_segmenter(pspnet_mobilenet_v2(), tmp_path / "b.ckpt", max_depth=10.0, splits=splits)
     out = tmp_path / "cmp"
     out.mkdir()
-    cfg = compose_cfg("evaluate", ["task=compare_models", f"ckpt_paths=[{a},{b}]", "data.every_n=20",
+    cfg = compose_cfg("evaluate", ["task=compare_models", f"ckpt_paths=[{a},{b}]", SYNTHETIC_OVERRIDE, "data.every_n=20",
                                    "data.image_size=[120,160]"], out)
     compare_models.run(cfg, out)
     report = json.loads((out / "report.json").read_text())
@@ -134,7 +135,8 @@ def test_search_summary_table_and_best_setting(tmp_path):
 @pytest.mark.slow
 def test_hparams_search_multirun_writes_the_summary(tmp_path, synthetic):
     out = tmp_path / "search"
-    result = run_cli("train.py", ["hparams_search=random_lr_wd", "search.trial=range(0,2)", "data.every_n=30",
+    result = run_cli("train.py", ["hparams_search=random_lr_wd", "search.trial=range(0,2)", SYNTHETIC_OVERRIDE,
+                                   "data.every_n=30",
                                   "data.image_size=[60,80]", "datamodule.crop_size=[48,48]", "datamodule.num_workers=0",
                                   "datamodule.batch_size=4", "trainer.max_steps=2", "trainer.val_check_interval=2",
                                   "trainer.enable_progress_bar=false", "task.test=false", f"output_dir={out}"])

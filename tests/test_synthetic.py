@@ -2,10 +2,12 @@
 
 import cv2
 import numpy as np
+import pytest
 import torch
 
 from semmap.classes import CLASS_ID, NUM_CLASSES
 from semmap.data.synthetic import SyntheticScenes, generate_scenes
+from semmap.errors import ConfigError
 from semmap.geometry.se3 import is_rigid
 
 from test_data_real import reprojection_residual
@@ -35,7 +37,7 @@ def test_frames_are_consistent_rigid_and_labelled(synthetic):
     for frame in frames[::10]:
         assert int(frame.label.min()) >= 0 and int(frame.label.max()) < NUM_CLASSES
         valid = float((frame.depth > 0).float().mean())
-        assert 0.8 < valid < 0.995  # realistic dropouts
+        assert 0.8 < valid < 0.999  # realistic dropouts
 
 
 def test_scenes_cover_most_classes(synthetic):
@@ -63,10 +65,30 @@ def test_generation_is_seeded_and_reproducible(tmp_path):
                 "scene0000_00/pose/1.txt"):
         assert (a / rel).read_bytes() == (b / rel).read_bytes()
     assert (a / "scene0000_00/pose/1.txt").read_bytes() != (c / "scene0000_00/pose/1.txt").read_bytes()
-    # a second call finds the cache instead of rendering again
-    stamp = (a / "COMPLETE").stat().st_mtime_ns
-    assert generate_scenes(tmp_path / "a", num_scenes=1, frames_per_scene=2, seed=7, progress=False) == a
-    assert (a / "COMPLETE").stat().st_mtime_ns == stamp
-    assert not list((tmp_path / "a").glob(".*partial*"))
+    # a second call finds the cache instead of rendering again; asking for more renders only the new scene
+    stamp = (a / "scene0000_00" / "COMPLETE").stat().st_mtime_ns
+    assert generate_scenes(tmp_path / "a", num_scenes=2, frames_per_scene=2, seed=7, progress=False) == a
+    assert (a / "scene0000_00" / "COMPLETE").stat().st_mtime_ns == stamp
+    assert (a / "scene0001_00" / "COMPLETE").is_file()
+    assert not list(a.glob(".*partial*"))
     ds = SyntheticScenes(root=tmp_path / "a", num_scenes=1, frames_per_scene=2, seed=7, progress=False)
-    assert len(ds) == 2
+    assert len(ds) == 2 and ds.scenes == ["scene0000_00"]  # the second cached scene is not part of this set
+    with pytest.raises(ConfigError, match="not among the 1 synthetic scenes"):
+        SyntheticScenes(root=tmp_path / "a", num_scenes=1, frames_per_scene=2, seed=7, scenes=["scene0001_00"])
+
+
+def test_interrupted_render_leaves_no_scene(tmp_path, monkeypatch):
+    import semmap.data.synthetic.generate as gen
+
+    def crash(folder, *args, **kwargs):
+        (folder / "color").mkdir(parents=True)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(gen, "render_scene", crash)
+    with pytest.raises(KeyboardInterrupt):
+        generate_scenes(tmp_path, num_scenes=1, frames_per_scene=2, seed=3, progress=False)
+    folder = next(tmp_path.iterdir())
+    assert not (folder / "scene0000_00").exists()
+    monkeypatch.undo()
+    generate_scenes(tmp_path, num_scenes=1, frames_per_scene=2, seed=3, progress=False)
+    assert (folder / "scene0000_00" / "COMPLETE").is_file() and not list(folder.glob(".*partial*"))

@@ -11,6 +11,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from conftest import SYNTHETIC_OVERRIDE
 from semmap.classes import NUM_CLASSES
 from semmap.errors import ConfigError, DataError
 from semmap.lit.losses import inverse_frequency_weights, weighted_cross_entropy
@@ -20,7 +21,7 @@ from semmap.tasks.search import register_resolvers
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = str(REPO / "configs")
 # Small and quick: every 3rd frame (20 per scene), frames at 120x160, 96x96 crops, batch 8.
-SMALL = ["data.every_n=3", "data.image_size=[120,160]", "datamodule.crop_size=[96,96]", "datamodule.num_workers=0",
+SMALL = [SYNTHETIC_OVERRIDE, "data.every_n=3", "data.image_size=[120,160]", "datamodule.crop_size=[96,96]", "datamodule.num_workers=0",
          "module.log_images=2", "trainer.enable_progress_bar=false"]
 
 
@@ -106,7 +107,7 @@ def test_segmentation_and_export_tasks_on_the_trained_checkpoint(trained, tmp_pa
     from semmap.tasks import export_onnx, segmentation
 
     best = trained["resumed"]["best_checkpoint"]
-    overrides = ["task=segmentation", f"ckpt_path={best}", "data.every_n=3", "data.image_size=[120,160]",
+    overrides = ["task=segmentation", f"ckpt_path={best}", SYNTHETIC_OVERRIDE, "data.every_n=3", "data.image_size=[120,160]",
                  "task.split=test", "task.examples=2", "task.refine=null"]
     cfg = compose_cfg("evaluate", overrides, tmp_path / "seg")
     (tmp_path / "seg").mkdir()

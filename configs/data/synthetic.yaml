@@ -2,7 +2,7 @@
 # ($SEMMAP_CACHE or ~/.cache/semmap), in ScanNet's exported layout and read back by the ScanNet loader.
 name: synthetic
 root: null          # cache folder; null = default
-num_scenes: 5
+num_scenes: 10      # two rooms of each of the five kinds; the first five are one of each
 frames_per_scene: 60
 seed: 0
 step: 0.03          # metres the camera moves per frame

@@ -36,7 +36,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     datamodule = instantiate(cfg.datamodule)
     net = instantiate(cfg.model)
     scheduler = instantiate(cfg.scheduler) if cfg.get("scheduler") else None
-    module = instantiate(cfg.module, net=net, optimizer=instantiate(cfg.optimizer), scheduler=scheduler)
+    module = instantiate(cfg.module)(net=net, optimizer=instantiate(cfg.optimizer), scheduler=scheduler)
     ckpt_path = check_resume(cfg.ckpt_path, net) if cfg.get("ckpt_path") else None
 
     # Paths come from the run folder (which DDP child processes share), not from interpolated strings.

@@ -20,7 +20,8 @@ from semmap.data.synthetic.path import camera_path
 from semmap.data.synthetic.render import SceneArrays, cast, incidence_cos, shade_hits
 from semmap.data.synthetic.sensor import depth_to_mm, noisy_colour, noisy_depth
 from semmap.types import Intrinsics
-from semmap.utils.io import write_rgb
+from semmap.errors import ConfigError
+from semmap.utils.io import atomic_path, write_rgb
 
 log = logging.getLogger(__name__)
 
@@ -81,45 +82,62 @@ def render_scene(folder: Path, kind: str, num_frames: int, seed: int, step: floa
                                                   "boxes": len(room.boxes), "seed": seed}, indent=1))
 
 
-def generate_scenes(root: str | Path | None = None, num_scenes: int = 5, frames_per_scene: int = 60, seed: int = 0,
+def scene_names(num_scenes: int) -> list[str]:
+    return [f"scene{k:04d}_00" for k in range(num_scenes)]
+
+
+def generate_scenes(root: str | Path | None = None, num_scenes: int = 10, frames_per_scene: int = 60, seed: int = 0,
                     step: float = 0.03, progress: bool = True) -> Path:
-    """Render the scenes unless a finished copy with the same parameters is cached; returns its folder."""
+    """Render whichever of the scenes are not cached yet; returns the folder holding them (and the TSV).
+
+    Scenes are cached one by one, so asking for more scenes later renders only the new ones.
+    """
     base = Path(root) if root is not None else default_cache_dir() / "synthetic"
-    key = f"v{GENERATOR_VERSION}-seed{seed}-scenes{num_scenes}-frames{frames_per_scene}-step{step:g}"
-    target = base / key
-    if (target / "COMPLETE").is_file():
-        return target
-    base.mkdir(parents=True, exist_ok=True)
-    with open(base / f".{key}.lock", "w") as lock:
+    folder = base / f"v{GENERATOR_VERSION}-seed{seed}-frames{frames_per_scene}-step{step:g}"
+    names = scene_names(num_scenes)
+    if (folder / TSV_NAME).is_file() and all((folder / n / "COMPLETE").is_file() for n in names):
+        return folder
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # one process renders; the others wait here, then find it done
-        if not (target / "COMPLETE").is_file():
-            _render_all(base, key, target, num_scenes, frames_per_scene, seed, step, progress)
-    return target
+        kinds = list(ROOM_KINDS)
+        order = np.random.default_rng(seed).permutation(len(kinds))
+        todo = [k for k, n in enumerate(names) if not (folder / n / "COMPLETE").is_file()]
+        if todo:
+            log.info("rendering %d synthetic scene(s) into %s", len(todo), folder)
+        for k in tqdm(todo, desc="synthetic scenes", disable=not progress or not todo):
+            _render_one(folder, names[k], kinds[order[k % len(kinds)]], frames_per_scene, seed * 1000 + k, step,
+                        progress)
+        if not (folder / TSV_NAME).is_file():
+            with atomic_path(folder / TSV_NAME) as tmp:
+                write_tsv(tmp)
+    return folder
 
 
-def _render_all(base: Path, key: str, target: Path, num_scenes: int, frames_per_scene: int, seed: int,
-                step: float, progress: bool) -> None:
-    for stale in base.glob(f".{key}.partial-*"):  # left by an interrupted run; we hold the lock
+def _render_one(folder: Path, name: str, kind: str, frames: int, seed: int, step: float, progress: bool) -> None:
+    """Render one scene into a hidden partial folder, then move it into place (an interrupted run leaves none)."""
+    for stale in folder.glob(f".{name}.partial-*"):  # left by an interrupted run; we hold the lock
         shutil.rmtree(stale, ignore_errors=True)
-    tmp = base / f".{key}.partial-{os.getpid()}"
-    kinds = list(ROOM_KINDS)
-    order = np.random.default_rng(seed).permutation(len(kinds))
-    log.info("generating %d synthetic scenes into %s", num_scenes, target)
-    for k in tqdm(range(num_scenes), desc="synthetic scenes", disable=not progress):
-        render_scene(tmp / f"scene{k:04d}_00", kinds[order[k % len(kinds)]], frames_per_scene,
-                     seed * 1000 + k, step, progress)
-    write_tsv(tmp / TSV_NAME)
-    (tmp / "COMPLETE").write_text(json.dumps({"version": GENERATOR_VERSION, "seed": seed, "num_scenes": num_scenes,
-                                              "frames_per_scene": frames_per_scene, "step": step}) + "\n")
-    shutil.rmtree(target, ignore_errors=True)  # a half-finished copy from an older generator run
-    os.replace(tmp, target)
+    tmp = folder / f".{name}.partial-{os.getpid()}"
+    render_scene(tmp, kind, frames, seed, step, progress)
+    (tmp / "COMPLETE").write_text(json.dumps({"version": GENERATOR_VERSION, "kind": kind, "seed": seed,
+                                              "frames": frames, "step": step}) + "\n")
+    shutil.rmtree(folder / name, ignore_errors=True)
+    os.replace(tmp, folder / name)
 
 
-def SyntheticScenes(root=None, num_scenes: int = 5, frames_per_scene: int = 60, seed: int = 0, step: float = 0.03,
+def SyntheticScenes(root=None, num_scenes: int = 10, frames_per_scene: int = 60, seed: int = 0, step: float = 0.03,
                     scenes=None, every_n: int = 1, image_size=None, progress: bool = True) -> ScanNetDataset:
     """The synthetic scenes (rendered on first use) read back through the ScanNet loader."""
     folder = generate_scenes(root, num_scenes, frames_per_scene, seed, step, progress)
-    dataset = ScanNetDataset(folder, scenes=scenes, every_n=every_n, image_size=image_size,
+    names = scene_names(num_scenes)
+    if scenes is not None:
+        scenes = [scenes] if isinstance(scenes, str) else list(scenes)
+        unknown = [s for s in scenes if s not in names]
+        if unknown:
+            raise ConfigError(f"data.scenes {unknown} are not among the {num_scenes} synthetic scenes "
+                              f"({names[0]} .. {names[-1]})")
+    dataset = ScanNetDataset(folder, scenes=scenes or names, every_n=every_n, image_size=image_size,
                              label_map=folder / TSV_NAME)
     dataset.name = "synthetic"
     return dataset
