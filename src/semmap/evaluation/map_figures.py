@@ -54,10 +54,12 @@ def top_view(centres: torch.Tensor, labels: torch.Tensor, up: torch.Tensor, ceil
     return image.reshape(H, W, 3)
 
 
-def scene_figures(maps: dict, frames, track, eval_indices: list[int], output_dir: Path, scene: str | None) -> dict:
-    """maps_top.png (each map from above) and maps_view.png (each map rendered into one evaluation frame)."""
-    from semmap.mapping.render import render_labels
+def scene_figures(maps: dict, frames, track, eval_indices: list[int], output_dir: Path, scene: str | None,
+                  render_labels) -> dict:
+    """maps_top.png (each map from above) and maps_view.png (each map rendered into one evaluation frame).
 
+    render_labels(centres, labels, K, T_wc, H, W, half_size) -> (H,W) labels draws a map into a camera.
+    """
     suffix = f"_{scene}" if scene else ""
     poses = [T for T in track.T_wc if T is not None]
     up = up_axis(poses)

@@ -12,6 +12,7 @@ from torch import Tensor
 
 from semmap.classes import NUM_CLASSES, UNLABELLED
 from semmap.evaluation.segmentation import confusion_matrix, metrics_from_confusion
+from semmap.utils.probabilities import kl_divergence, predicted_labels
 
 
 @dataclass
@@ -122,8 +123,6 @@ def multiview_statistics(point: Tensor, probs: Tensor, gt: Tensor, aggregates: d
     obs_per_point, and over map points whose aggregate is wrong: agreement_when_wrong (fraction of
     observation pairs with the same arg-max) and kl_when_wrong (mean symmetric KL divergence of the pairs).
     """
-    from semmap.mapping.probabilities import kl_divergence, predicted_labels
-
     P = aggregates["poe"].shape[0]
     observed = aggregates["count"] > 0
     truth = point_truth(point, gt, P)

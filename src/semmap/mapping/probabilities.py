@@ -7,6 +7,7 @@ from torch import Tensor
 
 from semmap.classes import UNLABELLED
 from semmap.errors import SemmapError
+from semmap.utils.probabilities import kl_divergence, predicted_labels  # noqa: F401 (re-exported)
 
 
 class ProbabilityError(SemmapError, ValueError):
@@ -29,11 +30,6 @@ def check_probabilities(probs: Tensor, dim: int = -1, atol: float = 1e-3, what: 
         raise ProbabilityError(f"{what} do not sum to one over classes (worst row sums to "
                                f"{float(sums.flatten()[(sums - 1).abs().flatten().argmax()]):.4f})")
     return probs
-
-
-def predicted_labels(probs: Tensor, dim: int = -1) -> Tensor:
-    """Arg-max class over classes 1..C-1 (0 = unlabelled is never predicted). probs (...,C) -> (...) int64."""
-    return probs.narrow(dim, 1, probs.shape[dim] - 1).argmax(dim=dim) + 1
 
 
 def segment_log_product(log_probs: Tensor, group: Tensor, num_groups: int) -> Tensor:
@@ -66,15 +62,6 @@ def majority_vote(probs: Tensor, group: Tensor, num_groups: int) -> Tensor:
     votes = torch.zeros(num_groups, probs.shape[1], dtype=probs.dtype, device=probs.device)
     votes.index_put_((group, labels), torch.ones_like(labels, dtype=probs.dtype), accumulate=True)
     return votes / votes.sum(dim=1, keepdim=True).clamp_min(1)
-
-
-def kl_divergence(p: Tensor, q: Tensor, floor: float = 1e-6) -> Tensor:
-    """KL(p || q) per row, (N,C), (N,C) -> (N,), with both floored at `floor` (then renormalised)."""
-    p = p.clamp_min(floor)
-    q = q.clamp_min(floor)
-    p = p / p.sum(dim=1, keepdim=True)
-    q = q / q.sum(dim=1, keepdim=True)
-    return (p * (p.log() - q.log())).sum(dim=1)
 
 
 def one_hot(labels: Tensor, num_classes: int) -> Tensor:

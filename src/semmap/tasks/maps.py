@@ -432,7 +432,8 @@ def build_and_evaluate(cfg: DictConfig, dataset, output_dir: Path) -> dict:
             from semmap.evaluation.map_figures import scene_figures
 
             per_scene[scene]["figures"] = scene_figures(builder.maps, frames, track, eval_held or eval_inf,
-                                                        output_dir, scene if not single_scene else None)
+                                                        output_dir, scene if not single_scene else None,
+                                                        render_labels)
         log.info("scene %s done", figures_scene)
     report = assemble_report(cfg, keys, per_scene, totals, dict(all_frames), label_source)
     if cfg_task.figures:
