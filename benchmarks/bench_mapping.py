@@ -5,7 +5,8 @@
 - Bayesian map integration with free-space ray casting at 0.05 m and 0.02 m: points/s of OctoMap's
   insertPointCloud and of ours on the same points, origins, hit/miss and clamping (occupancy alone, exact and
   coherent ray casting; and the full semantic map with 21 class probabilities), and how far the occupied voxels
-  agree with OctoMap's (intersection over union of the sets) after the whole sequence;
+  agree with OctoMap's (intersection over union of the sets) after the whole sequence; the fastest of
+  REPEATS whole-sequence passes counts for each, scans interleaved so load hits all alike;
 - memory per occupied voxel with 21 classes (ours, and OctoMap's occupancy-only tree for scale).
 
 One torch thread throughout: OctoMap is single-threaded, and on a shared 2-core machine more threads wait.
@@ -33,6 +34,7 @@ from semmap.mapping.voxel_map import VoxelMap
 DATA = Path(os.environ.get("SEMMAP_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 FRAMES = list(range(0, 50, 5))  # 10 of the 50 frames, 0.2 m of camera path
 RESOLUTIONS = (0.05, 0.02)
+REPEATS = 3
 
 
 def best_of(fn, repeats: int = 5) -> float:
@@ -97,29 +99,34 @@ def bench_integration(scans, resolution: float) -> dict:
     probs = [torch.softmax(torch.randn(s["points"].shape[0], 21, generator=gen), 1) for s in scans]
     rgb = [s["frame"].rgb.reshape(3, -1).T[s["valid"].reshape(-1)] for s in scans]
     total_points = sum(s["points"].shape[0] for s in scans)
-    tree = octomap_tree(resolution, occ)
-    exact = VoxelMap(resolution, BayesFusion(), occ)
-    coherent = VoxelMap(resolution, BayesFusion(), occ)
-    semantic = VoxelMap(resolution, BayesFusion(), occ)
-    seconds = {"octomap": 0.0, "exact": 0.0, "coherent": 0.0, "coherent_semantic": 0.0}
-    for s, p, c in zip(scans, probs, rgb):
-        points, origin = s["points"], s["origin"]
-        pts64, org64 = points.double().numpy(), origin.double().numpy()
-        start = time.perf_counter()
-        tree.insertPointCloud(pts64, org64)
-        seconds["octomap"] += time.perf_counter() - start
-        start = time.perf_counter()
-        exact.integrate(origin, points)
-        seconds["exact"] += time.perf_counter() - start
-        f = s["frame"]
-        start = time.perf_counter()
-        coherent.integrate(origin, points, ray_start=rays.starts(f.depth[0], s["valid"], resolution,
-                                                                 float(f.K[0, 0]))[s["valid"]])
-        seconds["coherent"] += time.perf_counter() - start
-        start = time.perf_counter()
-        semantic.integrate(origin, points, p, c, ray_start=rays.starts(f.depth[0], s["valid"], resolution,
-                                                                       float(f.K[0, 0]))[s["valid"]])
-        seconds["coherent_semantic"] += time.perf_counter() - start
+    best = {"octomap": float("inf"), "exact": float("inf"), "coherent": float("inf"),
+            "coherent_semantic": float("inf")}
+    for _ in range(REPEATS):  # whole sequences, interleaved scan by scan; the fastest pass of each counts
+        tree = octomap_tree(resolution, occ)
+        exact = VoxelMap(resolution, BayesFusion(), occ)
+        coherent = VoxelMap(resolution, BayesFusion(), occ)
+        semantic = VoxelMap(resolution, BayesFusion(), occ)
+        seconds = dict.fromkeys(best, 0.0)
+        for s, p, c in zip(scans, probs, rgb):
+            points, origin = s["points"], s["origin"]
+            pts64, org64 = points.double().numpy(), origin.double().numpy()
+            start = time.perf_counter()
+            tree.insertPointCloud(pts64, org64)
+            seconds["octomap"] += time.perf_counter() - start
+            start = time.perf_counter()
+            exact.integrate(origin, points)
+            seconds["exact"] += time.perf_counter() - start
+            f = s["frame"]
+            start = time.perf_counter()
+            coherent.integrate(origin, points, ray_start=rays.starts(f.depth[0], s["valid"], resolution,
+                                                                     float(f.K[0, 0]))[s["valid"]])
+            seconds["coherent"] += time.perf_counter() - start
+            start = time.perf_counter()
+            semantic.integrate(origin, points, p, c, ray_start=rays.starts(f.depth[0], s["valid"], resolution,
+                                                                           float(f.K[0, 0]))[s["valid"]])
+            seconds["coherent_semantic"] += time.perf_counter() - start
+        best = {k: min(v, seconds[k]) for k, v in best.items()}
+    seconds = best
     theirs = occupied_codes_octomap(tree)
     rate = {k: total_points / v for k, v in seconds.items()}
     occupied = int(semantic.occupied_mask().sum())
@@ -127,7 +134,7 @@ def bench_integration(scans, resolution: float) -> dict:
     sem_bytes = sum(v.numel() * v.element_size() for v in semantic.sem_state.values()) + \
         semantic.colour.numel() * 4 + semantic.hits.numel() * 4 + semantic.sem_voxel.numel() * 8
     return {
-        "resolution": resolution, "frames": len(scans), "points": total_points,
+        "resolution": resolution, "frames": len(scans), "points": total_points, "passes": REPEATS,
         "points_per_s": rate, "seconds": seconds,
         "speedup_over_octomap": {k: rate[k] / rate["octomap"] for k in ("exact", "coherent", "coherent_semantic")},
         "occupied_voxels": {"octomap": len(theirs), "exact": len(occupied_codes(exact)),

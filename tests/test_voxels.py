@@ -8,8 +8,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from semmap.geometry.voxels import (TREE_MAX_VAL, VoxelHashTable, box_min, coords_to_keys, keys_to_coords,
-                                    pack_keys, ray_keys_reference, scan_keys, unpack_keys)
+from semmap.geometry.voxels import (TREE_MAX_VAL, VoxelHashTable, box_min, coords_to_keys, first_valid_of_blocks,
+                                    keys_to_coords, pack_keys, ray_keys_reference, scan_keys, unpack_keys)
 
 
 def octomap_key(tree, point) -> tuple[int, int, int]:
@@ -140,3 +140,53 @@ def test_box_min_equals_min_pooling(r):
 
 def test_tree_offset_constant():
     assert TREE_MAX_VAL == 32768
+
+
+def test_points_outside_the_tree_are_dropped_like_octomap():
+    res = 0.001  # the 16-bit tree spans +-32.768 m
+    gen = torch.Generator().manual_seed(7)
+    origin = torch.tensor([0.0, 0.0, 0.0])
+    points = torch.randn(400, 3, generator=gen) * 0.02 + torch.tensor([0.0, 0.0, 0.1])
+    points[:7, 0] = 40.0  # beyond the tree along x
+    keys = scan_keys(origin, points, res)
+    assert (keys.point_voxel[:7] == -1).all() and (keys.point_voxel[7:] >= 0).all()
+    assert keys.rays == 393
+    tree = pyoctomap.OcTree(res)
+    tree.insertPointCloud(points.double().numpy(), origin.double().numpy())
+    occupied, free = octomap_sets(tree)
+    assert as_set(keys.occupied) == occupied
+    assert as_set(keys.free) == free
+
+
+@pytest.mark.parametrize("shape, s", [((37, 53), 8), ((16, 24), 4), ((5, 3), 2)])
+def test_first_valid_of_blocks_matches_a_loop(shape, s):
+    gen = torch.Generator().manual_seed(s)
+    valid = torch.rand(shape, generator=gen) > 0.6
+    valid[:s, :s] = False  # one block with no valid pixel
+    expected = []
+    for r0 in range(0, shape[0], s):
+        for c0 in range(0, shape[1], s):
+            block = valid[r0:r0 + s, c0:c0 + s].nonzero()
+            if block.numel():
+                expected.append((r0 + int(block[0, 0]), c0 + int(block[0, 1])))
+    rows, cols = first_valid_of_blocks(valid, s)
+    assert sorted(zip(rows.tolist(), cols.tolist())) == sorted(expected)
+
+
+def test_coherent_casting_traverses_one_ray_per_voxel_pair():
+    res = 0.05
+    gen = torch.Generator().manual_seed(11)
+    origin = torch.tensor([0.01, 0.02, 0.0])
+    points = torch.randn(2000, 3, generator=gen) * torch.tensor([0.5, 0.4, 0.1]) + torch.tensor([0, 0, 2.0])
+    once = scan_keys(origin, points, res, ray_start=torch.zeros(2000))
+    twice = scan_keys(origin, torch.cat([points, points]), res, ray_start=torch.zeros(4000))
+    assert torch.equal(twice.free, once.free) and torch.equal(twice.occupied, once.occupied)
+    assert twice.voxel_steps == once.voxel_steps  # the copies were not traversed
+    # rays that share both end voxels are cast once: a subset of the exact free voxels, 96% of them here
+    many = torch.cat([points, points + torch.rand(2000, 3, generator=gen) * 0.02])
+    coherent = scan_keys(origin, many, res, ray_start=torch.zeros(4000))
+    full = scan_keys(origin, many, res)
+    assert coherent.voxel_steps < full.voxel_steps
+    assert torch.equal(coherent.occupied, full.occupied)
+    ours, theirs = set(coherent.free.tolist()), set(full.free.tolist())
+    assert ours <= theirs and len(ours) >= 0.95 * len(theirs)

@@ -359,6 +359,20 @@ def box_min(image: Tensor, r: int, outside: float = 0.0) -> Tensor:
     return _sliding_min(_sliding_min(image, r, 0, outside), r, 1, outside)
 
 
+def first_valid_of_blocks(valid: Tensor, s: int) -> tuple[Tensor, Tensor]:
+    """Row and column (B,) of the first valid pixel, in raster order, of each s x s block of valid (H,W) that
+    has one."""
+    H, W = valid.shape
+    Hb, Wb = -(-H // s), -(-W // s)
+    padded = F.pad(valid.to(torch.uint8), (0, Wb * s - W, 0, Hb * s - H))
+    blocks = padded.reshape(Hb, s, Wb, s).permute(0, 2, 1, 3).reshape(Hb, Wb, s * s)
+    first = blocks.argmax(dim=2)  # the first maximal value: the first valid pixel (0 when there is none)
+    has = blocks.amax(dim=2).bool()
+    rows = torch.arange(Hb, device=valid.device)[:, None] * s + torch.div(first, s, rounding_mode="floor")
+    cols = torch.arange(Wb, device=valid.device)[None, :] * s + first % s
+    return rows[has], cols[has]
+
+
 @dataclass(frozen=True)
 class CoherentRays:
     """Skip the stretches of rays that neighbouring rays of the same depth image are known to cross.
@@ -369,7 +383,8 @@ class CoherentRays:
     valid pixel within window * (coarser stride) pixels of it sees, and no later than the depth where a
     voxel's image shrinks below the coarser stride. Rays near the image border traverse whole. Finest-level
     rays whose window is flat (depth spread under flat_skip voxels; inf: every one) add nothing but their end
-    voxel; the others traverse at most their last finest_tail voxels (None: from the window rule).
+    voxel; the others traverse at most their last finest_tail voxels (None: from the window rule). Of the
+    rays left whose stretch starts and ends in the same voxels, scan_keys casts one.
     """
 
     strides: tuple[int, ...] = (8, 4, 2)
@@ -385,18 +400,10 @@ class CoherentRays:
         H, W = depth.shape[-2:]
         device = depth.device
         big = torch.finfo(depth.dtype).max
-        flat_valid = valid.reshape(-1).nonzero().squeeze(1)
-        rows = torch.div(flat_valid, W, rounding_mode="floor")
-        cols = flat_valid - rows * W
-        level = torch.full((H * W,), len(strides), dtype=torch.int64, device=device)  # finest: the rest
+        level = torch.full((H, W), len(strides), dtype=torch.int64, device=device)  # finest: the rest
         for k in range(len(strides) - 1, -1, -1):  # coarser levels overwrite finer ones
-            s = strides[k]
-            per_row = (W + s - 1) // s
-            block = torch.div(rows, s, rounding_mode="floor") * per_row + torch.div(cols, s, rounding_mode="floor")
-            firsts = torch.full((((H + s - 1) // s) * per_row,), H * W, dtype=torch.int64, device=device)
-            firsts.scatter_reduce_(0, block, flat_valid, reduce="amin")
-            level[firsts[firsts < H * W]] = k
-        level = level.reshape(H, W)
+            rows, cols = first_valid_of_blocks(valid, strides[k])
+            level[rows, cols] = k
         z = torch.where(valid, depth, torch.full_like(depth, big))
         start = torch.zeros(H, W, dtype=depth.dtype, device=device)
         for k in range(1, len(strides) + 1):
@@ -416,6 +423,20 @@ class CoherentRays:
                 reach = torch.maximum(reach, depth - self.finest_tail * resolution)
             start = torch.where(here, (reach / depth.clamp_min(1e-9)).clamp(0.0, 1.0), start)
         return torch.where(valid, start, torch.zeros_like(start))
+
+
+def _one_ray_per_voxel_pair(rays: Tensor, t: Tensor, a: Tensor, b: Tensor, flat_end: Tensor, lo: Tensor,
+                            strides: Tensor, cells: int) -> tuple[Tensor, Tensor]:
+    """Of the rays (R,) whose traversed stretch (from fraction t (R,) of the way from a (3,) to b (N,3)) starts
+    in the same voxel and ends in the same voxel, keep the first: their paths lie within a voxel of each other.
+    Returns the kept rays and their t."""
+    start = torch.floor(torch.addcmul(a, t[:, None], b.index_select(0, rays) - a)).long()
+    pair = flat_end.index_select(0, rays) * cells + ((start - lo) * strides).sum(dim=1)
+    order = torch.sort(pair, stable=True)
+    firsts = torch.ones_like(order.values, dtype=torch.bool)
+    firsts[1:] = order.values[1:] != order.values[:-1]
+    keep = torch.sort(order.indices[firsts]).values
+    return rays.index_select(0, keep), t.index_select(0, keep)
 
 
 def scan_keys(origin: Tensor, points: Tensor, resolution: float, max_range: float = -1.0,
@@ -451,22 +472,26 @@ def scan_keys(origin: Tensor, points: Tensor, resolution: float, max_range: floa
             ends32[far] = o32 + delta[far] / length[far, None] * max_range
     b = scaled_coords(ends32, resolution)
     kb = torch.floor(b).long()
-    inside = keys_in_range(kb + TREE_MAX_VAL)
-    all_inside = bool(inside.all())
+    kmin, kmax = kb.amin(dim=0), kb.amax(dim=0)
+    all_inside = bool(keys_in_range(torch.stack([kmin, kmax]) + TREE_MAX_VAL).all())
+    inside = torch.ones(N, dtype=torch.bool, device=device) if all_inside else keys_in_range(kb + TREE_MAX_VAL)
     ray_ok = (kb != ka).any(dim=1) & inside  # a ray ending in the origin's voxel frees nothing
     hit = inside.clone()
     if far is not None:
         hit[far] = False
     if ray_start is not None:
         ray_ok &= ray_start.to(device) < 1.0
-    kb_in = kb if all_inside else kb[inside]
-    lo = torch.minimum(kb_in.amin(dim=0), ka) if kb_in.numel() else ka
-    hi = torch.maximum(kb_in.amax(dim=0), ka) if kb_in.numel() else ka
+    if not all_inside:
+        kb_in = kb[inside]
+        kmin, kmax = (kb_in.amin(dim=0), kb_in.amax(dim=0)) if kb_in.numel() else (ka, ka)
+    lo, hi = torch.minimum(kmin, ka), torch.maximum(kmax, ka)
     strides, cells = _box_strides(lo, hi)
     size = hi - lo + 1
     flat_end = ((kb - lo) * strides).sum(dim=1)
     point_voxel = torch.full((N,), -1, dtype=torch.int64, device=device)
-    hit_idx = hit.nonzero().squeeze(1)
+    every_hit = all_inside and far is None
+    hit_idx = torch.arange(N, device=device) if every_hit else hit.nonzero().squeeze(1)
+    flat_hit = flat_end if every_hit else flat_end.index_select(0, hit_idx)
 
     def unflatten(flat: Tensor) -> Tensor:
         keys = torch.stack([flat // strides[0], (flat // strides[1]) % size[1], flat % size[2]], dim=1) + lo
@@ -481,15 +506,18 @@ def scan_keys(origin: Tensor, points: Tensor, resolution: float, max_range: floa
     steps = 0
     if cells <= max_box_cells:
         occ_mask = torch.zeros(cells, dtype=torch.bool, device=device)
-        occ_mask.index_fill_(0, flat_end.index_select(0, hit_idx), True)
+        occ_mask.index_fill_(0, flat_hit, True)
         mask = torch.zeros(cells, dtype=torch.bool, device=device)
         if rays.numel():
             first = None
+            if ray_start is not None:
+                t = ray_start.to(device, torch.float64).index_select(0, rays)
+                rays, t = _one_ray_per_voxel_pair(rays, t, a, b, flat_end, lo, strides, cells)
             br, kbr = b.index_select(0, rays), kb.index_select(0, rays)
             if ray_start is not None:
                 dom = (br - a).abs().argmax(dim=1, keepdim=True)
                 am = a[dom[:, 0]]
-                at = am + ray_start.to(device, torch.float64).index_select(0, rays) * (br.gather(1, dom)[:, 0] - am)
+                at = am + t * (br.gather(1, dom)[:, 0] - am)
                 first = (torch.floor(at).long() - ka[dom[:, 0]]).abs() - 1
             steps += _mark_rays_fast(mask, a, br, ka, kbr, lo, strides, first)
         if far is not None and far_rays.numel():
@@ -499,7 +527,12 @@ def scan_keys(origin: Tensor, points: Tensor, resolution: float, max_range: floa
         mask &= ~occ_mask
         free = unflatten(mask.nonzero().squeeze(1))
         occ_flat = occ_mask.nonzero().squeeze(1)
-        point_voxel[hit_idx] = torch.searchsorted(occ_flat, flat_end.index_select(0, hit_idx))
+        rank = torch.empty(cells, dtype=torch.int64, device=device)  # only read at occupied cells
+        rank.index_copy_(0, occ_flat, torch.arange(occ_flat.numel(), device=device))
+        if every_hit:
+            point_voxel = rank.index_select(0, flat_hit)
+        else:
+            point_voxel[hit_idx] = rank.index_select(0, flat_hit)
         occupied = unflatten(occ_flat)
     else:  # a box too large for dense masks: exact per-ray voxels, deduplicated by sorting
         occupied, inverse = torch.unique(pack_keys(kb[hit_idx] + TREE_MAX_VAL), sorted=True, return_inverse=True)

@@ -100,20 +100,26 @@ class VoxelMap:
         use = keys.point_voxel >= 0
         if labelled is not None:
             use &= labelled.to(self.device)
-        group = keys.point_voxel[use]
+        probs = probs.to(self.device)
+        group, every = keys.point_voxel, bool(use.all())
+        if not every:
+            group, probs = group[use], probs[use]
         if not group.numel():
             return
-        present, group = torch.unique(group, return_inverse=True)
-        K = present.numel()
-        probs = probs.to(self.device)[use].to(torch.float32)
-        total = torch.zeros(K, probs.shape[1], dtype=torch.float32, device=self.device).index_add_(0, group, probs)
-        count = torch.bincount(group, minlength=K)
-        measurement = total / count[:, None]
-        slots = self._semantic_slots(occ[present])
+        O = occ.numel()  # sums over all occupied voxels of the scan, then the ones that got labelled points
+        total = torch.zeros(O, probs.shape[1], dtype=torch.float32, device=self.device)
+        total.index_add_(0, group, probs.to(torch.float32))
+        count = torch.bincount(group, minlength=O)
+        present = count.nonzero().squeeze(1)
+        count = count.index_select(0, present)
+        measurement = total.index_select(0, present) / count[:, None]
+        slots = self._semantic_slots(occ.index_select(0, present))
         self.fusion.update(self.sem_state, slots, measurement)
         if rgb is not None:
-            colour = torch.zeros(K, 3, dtype=torch.float32, device=self.device)
-            colour.index_add_(0, group, rgb.to(self.device)[use].to(torch.float32))
+            rgb = rgb.to(self.device, torch.float32)
+            colour = torch.zeros(O, 3, dtype=torch.float32, device=self.device)
+            colour.index_add_(0, group, rgb if every else rgb[use])
+            colour = colour.index_select(0, present)
             seen = self.hits[slots].to(torch.float32)
             self.colour[slots] = (self.colour[slots] * seen[:, None] + colour) / (seen + count)[:, None]
         self.hits[slots] += count.to(torch.int32)
