@@ -15,6 +15,17 @@ SYNTHETIC_OVERRIDE = f"data.num_scenes={TEST_SCENES}"
 SHARED_DATA = Path(os.environ.get("SEMMAP_SHARED_DATA", REPO.parent / "shared" / "data"))
 
 
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """One torch thread for a module's tests: the suite shares two cores, where more threads only wait."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 def shared_path(*parts: str) -> Path:
     """A path under ../shared/data; the calling test is skipped with a clear message when it is absent."""
     path = SHARED_DATA.joinpath(*parts)

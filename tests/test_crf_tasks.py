@@ -26,13 +26,7 @@ RANGES = {"gaussian_sxy": [1.0, 8.0], "gaussian_compat": [0.5, 8.0], "bilateral_
           "bilateral_srgb": [3.0, 30.0], "bilateral_compat": [1.0, 15.0]}
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """The machine is shared: one torch thread keeps these tests from spinning against the others."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

@@ -56,13 +56,7 @@ def config(*overrides):
                                                           "task.progress=false", *overrides])
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One torch thread: the suite shares two cores, where more threads only wait on each other."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def build(scene, tmp_path, *overrides):

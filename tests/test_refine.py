@@ -17,13 +17,7 @@ from semmap.refine.lattice import build_lattice, gaussian_filter
 from semmap.refine.synthetic import coarse_probs, edge_band
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """The machine is shared: one torch thread keeps these tests from spinning against the others."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def rgb_uint8(frame) -> torch.Tensor:

@@ -35,6 +35,27 @@ def check_weight(name: str, value) -> float:
     return value
 
 
+class CRFParameters:
+    """The iterations and kernel parameters every dense CRF backend takes, checked (crf.* config keys)."""
+
+    NAMES = ("iterations", "gaussian_sxy", "gaussian_compat", "bilateral_sxy", "bilateral_srgb", "bilateral_compat")
+
+    def __init__(self, iterations: int = 5, gaussian_sxy: float = 3.0, gaussian_compat: float = 3.0,
+                 bilateral_sxy: float = 80.0, bilateral_srgb: float = 13.0, bilateral_compat: float = 10.0):
+        self.iterations = check_iterations(iterations)
+        self.gaussian_sxy = check_positive("gaussian_sxy", gaussian_sxy)
+        self.gaussian_compat = check_weight("gaussian_compat", gaussian_compat)
+        self.bilateral_sxy = check_positive("bilateral_sxy", bilateral_sxy)
+        self.bilateral_srgb = check_positive("bilateral_srgb", bilateral_srgb)
+        self.bilateral_compat = check_weight("bilateral_compat", bilateral_compat)
+
+    def _repr_fields(self) -> list[str]:
+        return [f"{name}={getattr(self, name)}" for name in self.NAMES]
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({', '.join(self._repr_fields())})"
+
+
 def check_probs(probs) -> Tensor:
     """Class probabilities (C,H,W), each pixel summing to one -> float32 tensor; SemmapError otherwise."""
     probs = torch.as_tensor(probs)

@@ -8,7 +8,7 @@ import torch
 from torch import Tensor
 
 from semmap.errors import ConfigError
-from semmap.refine.checks import check_iterations, check_positive, check_probs, check_rgb, check_weight
+from semmap.refine.checks import CRFParameters, check_probs, check_rgb
 from semmap.refine.kernels import DenseKernel, Messages, bilateral_features, dense_kernel, spatial_features
 
 UNARY_CLIP = 1e-5  # probabilities are clipped here before -log, as pydensecrf.utils.unary_from_softmax
@@ -48,7 +48,7 @@ def mean_field(probs: Tensor, kernels: list[tuple[DenseKernel, float]], iteratio
     return q
 
 
-class FastDenseCRF:
+class FastDenseCRF(CRFParameters):
     """Callable refine(probs (C,H,W), rgb (H,W,3) uint8) -> refined probs (C,H,W) float32, same device as probs.
 
     Gaussian kernel exp(-|p_i-p_j|^2 / 2 gaussian_sxy^2) and bilateral kernel exp(-|p_i-p_j|^2 / 2 bilateral_sxy^2
@@ -62,12 +62,7 @@ class FastDenseCRF:
     def __init__(self, iterations: int = 5, gaussian_sxy: float = 3.0, gaussian_compat: float = 3.0,
                  bilateral_sxy: float = 80.0, bilateral_srgb: float = 13.0, bilateral_compat: float = 10.0,
                  device: str = "cpu", threads: int | None = None):
-        self.iterations = check_iterations(iterations)
-        self.gaussian_sxy = check_positive("gaussian_sxy", gaussian_sxy)
-        self.gaussian_compat = check_weight("gaussian_compat", gaussian_compat)
-        self.bilateral_sxy = check_positive("bilateral_sxy", bilateral_sxy)
-        self.bilateral_srgb = check_positive("bilateral_srgb", bilateral_srgb)
-        self.bilateral_compat = check_weight("bilateral_compat", bilateral_compat)
+        super().__init__(iterations, gaussian_sxy, gaussian_compat, bilateral_sxy, bilateral_srgb, bilateral_compat)
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(device)
@@ -76,11 +71,8 @@ class FastDenseCRF:
         self.threads = None if threads is None else int(threads)
         self._spatial: OrderedDict[tuple, DenseKernel] = OrderedDict()
 
-    def __repr__(self) -> str:
-        return (f"FastDenseCRF(iterations={self.iterations}, gaussian_sxy={self.gaussian_sxy}, "
-                f"gaussian_compat={self.gaussian_compat}, bilateral_sxy={self.bilateral_sxy}, "
-                f"bilateral_srgb={self.bilateral_srgb}, bilateral_compat={self.bilateral_compat}, "
-                f"device='{self.device}', threads={self.threads})")
+    def _repr_fields(self) -> list[str]:
+        return super()._repr_fields() + [f"device='{self.device}'", f"threads={self.threads}"]
 
     def spatial_kernel(self, height: int, width: int) -> DenseKernel:
         """The Gaussian kernel of an image size (built on first use, the last 4 sizes kept)."""

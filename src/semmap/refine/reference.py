@@ -8,31 +8,17 @@ import torch
 from pydensecrf.utils import unary_from_softmax
 from torch import Tensor
 
-from semmap.refine.checks import check_iterations, check_positive, check_probs, check_rgb, check_weight
+from semmap.refine.checks import CRFParameters, check_probs, check_rgb
 from semmap.refine.fast import UNARY_CLIP
 
 
-class PyDenseCRF:
+class PyDenseCRF(CRFParameters):
     """Callable refine(probs (C,H,W), rgb (H,W,3) uint8) -> refined probs (C,H,W) float32, via pydensecrf.
 
     Unary -log(clip(probs, 1e-5)); addPairwiseGaussian(gaussian_sxy, gaussian_compat) and
     addPairwiseBilateral(bilateral_sxy, bilateral_srgb, rgb, bilateral_compat), both with the default
     DIAG_KERNEL / NORMALIZE_SYMMETRIC; inference(iterations). iterations = 0 returns probs unchanged.
     """
-
-    def __init__(self, iterations: int = 5, gaussian_sxy: float = 3.0, gaussian_compat: float = 3.0,
-                 bilateral_sxy: float = 80.0, bilateral_srgb: float = 13.0, bilateral_compat: float = 10.0):
-        self.iterations = check_iterations(iterations)
-        self.gaussian_sxy = check_positive("gaussian_sxy", gaussian_sxy)
-        self.gaussian_compat = check_weight("gaussian_compat", gaussian_compat)
-        self.bilateral_sxy = check_positive("bilateral_sxy", bilateral_sxy)
-        self.bilateral_srgb = check_positive("bilateral_srgb", bilateral_srgb)
-        self.bilateral_compat = check_weight("bilateral_compat", bilateral_compat)
-
-    def __repr__(self) -> str:
-        return (f"PyDenseCRF(iterations={self.iterations}, gaussian_sxy={self.gaussian_sxy}, "
-                f"gaussian_compat={self.gaussian_compat}, bilateral_sxy={self.bilateral_sxy}, "
-                f"bilateral_srgb={self.bilateral_srgb}, bilateral_compat={self.bilateral_compat})")
 
     def __call__(self, probs: Tensor, rgb) -> Tensor:
         probs = check_probs(probs)
