@@ -36,29 +36,29 @@ def mobilenet_rgbd(*, width_mult: float = 1.0, in_channels: int = 4, num_classes
                                 num_classes=num_classes))
 
 
+def _pspnet(name: str, backbone, in_channels: int, num_classes: int, aux: bool, aux_channels: int,
+            head_channels: int, backbone_weights: str | None) -> Segmenter:
+    """A backbone (output stride 8) under the pyramid pooling head, with an optional auxiliary head."""
+    if backbone_weights:
+        load_backbone_weights(backbone, backbone_weights)
+    aux_head = AuxHead(backbone.aux_channels, num_classes, channels=aux_channels) if aux else None
+    return Segmenter(backbone, PSPHead(backbone.out_channels, num_classes, channels=head_channels), aux_head,
+                     num_classes=num_classes, in_channels=in_channels,
+                     spec=_spec(name, in_channels=in_channels, num_classes=num_classes, aux=bool(aux),
+                                head_channels=head_channels))
+
+
 def pspnet_mobilenet_v2(*, in_channels: int = 4, num_classes: int = 21, aux: bool = False, head_channels: int = 256,
                         backbone_weights: str | None = None) -> Segmenter:
     """MobileNetV2-PSPNet: torchvision's MobileNetV2 features (output stride 8), pyramid pooling, 3x3 conv, classifier."""
     _check(num_classes, in_channels)
-    backbone = MobileNetV2Backbone(in_channels)
-    if backbone_weights:
-        load_backbone_weights(backbone, backbone_weights)
-    aux_head = AuxHead(backbone.aux_channels, num_classes, channels=128) if aux else None
-    return Segmenter(backbone, PSPHead(backbone.out_channels, num_classes, channels=head_channels), aux_head,
-                     num_classes=num_classes, in_channels=in_channels,
-                     spec=_spec("pspnet_mobilenet_v2", in_channels=in_channels, num_classes=num_classes,
-                                aux=bool(aux), head_channels=head_channels))
+    return _pspnet("pspnet_mobilenet_v2", MobileNetV2Backbone(in_channels), in_channels, num_classes, aux, 128,
+                   head_channels, backbone_weights)
 
 
 def pspnet_resnet50(*, in_channels: int = 4, num_classes: int = 21, aux: bool = True, head_channels: int = 512,
                     backbone_weights: str | None = None) -> Segmenter:
     """PSPNet-50: dilated ResNet-50 (output stride 8) with the same pyramid pooling head (the paper's reference)."""
     _check(num_classes, in_channels)
-    backbone = ResNet50Backbone(in_channels)
-    if backbone_weights:
-        load_backbone_weights(backbone, backbone_weights)
-    aux_head = AuxHead(backbone.aux_channels, num_classes, channels=256) if aux else None
-    return Segmenter(backbone, PSPHead(backbone.out_channels, num_classes, channels=head_channels), aux_head,
-                     num_classes=num_classes, in_channels=in_channels,
-                     spec=_spec("pspnet_resnet50", in_channels=in_channels, num_classes=num_classes,
-                                aux=bool(aux), head_channels=head_channels))
+    return _pspnet("pspnet_resnet50", ResNet50Backbone(in_channels), in_channels, num_classes, aux, 256,
+                   head_channels, backbone_weights)
