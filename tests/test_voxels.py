@@ -190,3 +190,16 @@ def test_coherent_casting_traverses_one_ray_per_voxel_pair():
     assert torch.equal(coherent.occupied, full.occupied)
     ours, theirs = set(coherent.free.tolist()), set(full.free.tolist())
     assert ours <= theirs and len(ours) >= 0.95 * len(theirs)
+
+
+def test_large_boxes_find_point_voxels_by_binary_search(monkeypatch):
+    import semmap.geometry.voxels as voxels
+
+    gen = torch.Generator().manual_seed(13)
+    origin = torch.tensor([0.0, 0.1, 0.0])
+    points = torch.randn(800, 3, generator=gen) * 0.5 + torch.tensor([0.0, 0.0, 1.5])
+    table = scan_keys(origin, points, 0.04)
+    monkeypatch.setattr(voxels, "RANK_TABLE_CELLS", 0)
+    search = scan_keys(origin, points, 0.04)
+    assert torch.equal(table.point_voxel, search.point_voxel) and torch.equal(table.free, search.free)
+    assert torch.equal(search.occupied[search.point_voxel], pack_keys(coords_to_keys(points, 0.04)))

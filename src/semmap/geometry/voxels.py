@@ -18,6 +18,7 @@ TREE_DEPTH = 16
 TREE_MAX_VAL = 1 << (TREE_DEPTH - 1)  # 32768
 KEY_LIMIT = 1 << TREE_DEPTH  # keys are 0 .. 65535
 EMPTY = -1  # marks a free hash slot; packed keys are never negative
+RANK_TABLE_CELLS = 1 << 24  # larger scan boxes find their voxels by binary search
 _HASH_MULT = -7046029254386353131  # 0x9E3779B97F4A7C15 as a signed int64 (Fibonacci hashing)
 
 
@@ -527,12 +528,16 @@ def scan_keys(origin: Tensor, points: Tensor, resolution: float, max_range: floa
         mask &= ~occ_mask
         free = unflatten(mask.nonzero().squeeze(1))
         occ_flat = occ_mask.nonzero().squeeze(1)
-        rank = torch.empty(cells, dtype=torch.int64, device=device)  # only read at occupied cells
-        rank.index_copy_(0, occ_flat, torch.arange(occ_flat.numel(), device=device))
-        if every_hit:
-            point_voxel = rank.index_select(0, flat_hit)
+        if cells <= RANK_TABLE_CELLS:  # a table of ranks, only read at occupied cells
+            rank = torch.empty(cells, dtype=torch.int64, device=device)
+            rank.index_copy_(0, occ_flat, torch.arange(occ_flat.numel(), device=device))
+            voxel_of_hit = rank.index_select(0, flat_hit)
         else:
-            point_voxel[hit_idx] = rank.index_select(0, flat_hit)
+            voxel_of_hit = torch.searchsorted(occ_flat, flat_hit)
+        if every_hit:
+            point_voxel = voxel_of_hit
+        else:
+            point_voxel[hit_idx] = voxel_of_hit
         occupied = unflatten(occ_flat)
     else:  # a box too large for dense masks: exact per-ray voxels, deduplicated by sorting
         occupied, inverse = torch.unique(pack_keys(kb[hit_idx] + TREE_MAX_VAL), sorted=True, return_inverse=True)
