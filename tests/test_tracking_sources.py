@@ -11,7 +11,7 @@ from plyfile import PlyData
 
 from semmap.data.frames import FramesDataset
 from semmap.errors import ConfigError, DataError
-from semmap.formats.trajectory import write_kitti, write_matrix_rows, write_tum
+from semmap.formats.trajectory import write_kitti, write_matrix_rows, write_redwood_log, write_tum
 from semmap.geometry.alignment import apply_similarity
 from semmap.geometry.se3 import quat_to_matrix
 from semmap.tracking.file import TrajectoryFilePoses
@@ -76,6 +76,19 @@ def test_index_formats_associate_by_frame_index_also_when_subsampled(tmp_path, g
         assert torch.allclose(track.T_wc[k], frame.T_wc, atol=1e-12), frame.frame_id
 
 
+def test_redwood_log_associates_by_stored_frame_id_with_gaps(tmp_path, seven_scenes, gt_track):
+    traj = rigid(gt_track.trajectory())
+    ids = [0, 2, 4]  # every second frame has a pose: frame 1 must not take the pose of frame 2
+    path = write_redwood_log(tmp_path / "poses.log", ids, Trajectory(traj.timestamps[ids], traj.T_wc[ids]))
+    frames = [seven_scenes[i] for i in range(6)]
+    track = TrajectoryFilePoses(str(path)).run(frames)
+    assert track.info["with_pose"] == 3 and track.info["without_pose"] == 3
+    assert [i for i in range(6) if track.has_pose(i)] == [0, 2, 4]
+    for i in ids:
+        assert torch.allclose(track.T_wc[i], traj.T_wc[i], atol=1e-12)
+    assert not torch.allclose(traj.T_wc[2], traj.T_wc[4], atol=1e-3)  # the poses differ, so a shift would show
+
+
 def test_sim3_alignment_recovers_a_scaled_monocular_trajectory(tmp_path, seven_scenes, gt_track):
     traj = rigid(gt_track.trajectory())
     R = quat_to_matrix(torch.tensor([0.2, 0.1, -0.4, 0.9], dtype=torch.float64))
@@ -102,6 +115,10 @@ def test_file_source_config_errors(tmp_path, seven_scenes):
         TrajectoryFilePoses("x.txt", format="csv")
     with pytest.raises(DataError, match="not found"):
         TrajectoryFilePoses(str(tmp_path / "missing.txt")).run(seven_scenes)
+    with pytest.raises(ConfigError, match=r"poses.max_dt must be a positive number, got None"):
+        TrajectoryFilePoses("x.txt", max_dt=None)
+    with pytest.raises(ConfigError, match=r"poses.fps must be positive, got -1"):
+        TrajectoryFilePoses("x.txt", fps=-1)
 
 
 def evaluate(args, cwd=REPO):

@@ -2,8 +2,9 @@
 
 Frames are associated to poses by timestamp within `max_dt` (TUM files), or by frame index where the format has
 no timestamps: the index of a frame is round(timestamp * fps), as every loader here stamps frames native
-index / 30 s, so subsampled sequences (every_n) still find their poses. Frames without a pose get None and are
-counted; none is guessed. `align` (sim3 | se3 | none) maps the file's poses onto the frames' ground truth.
+index / 30 s, so subsampled sequences (every_n) still find their poses. 4x4 rows and KITTI hold one pose per
+frame (row = index); Redwood .log stores each pose's frame id, which is looked up (ids may have gaps). Frames
+without a pose get None and are counted; none is guessed. `align` (sim3 | se3 | none) maps the file's poses onto the frames' ground truth.
 """
 
 from __future__ import annotations
@@ -15,13 +16,25 @@ import numpy as np
 import torch
 
 from semmap.errors import ConfigError, DataError
-from semmap.formats.trajectory import FORMATS, STAMPED_FORMATS, detect_format, nearest_indices, read_trajectory
+from semmap.formats.trajectory import (FORMATS, STAMPED_FORMATS, detect_format, nearest_indices, read_redwood_log,
+                                       read_trajectory)
 from semmap.geometry.alignment import DegenerateAlignment, apply_similarity, umeyama
 from semmap.tracking.source import PoseSource, PoseTrack
 from semmap.types import Trajectory
 
 log = logging.getLogger(__name__)
 ALIGNMENTS = ("sim3", "se3", "none")
+
+
+def _positive(key: str, value) -> float:
+    """A positive number from the config, or a ConfigError naming the key."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{key} must be a positive number, got {value!r}") from None
+    if not number > 0:
+        raise ConfigError(f"{key} must be positive, got {value!r}")
+    return number
 
 
 class TrajectoryFilePoses(PoseSource):
@@ -35,10 +48,10 @@ class TrajectoryFilePoses(PoseSource):
             raise ConfigError(f"poses.format must be one of {', '.join(FORMATS)} or null, got {format!r}")
         if align not in ALIGNMENTS:
             raise ConfigError(f"poses.align must be one of {', '.join(ALIGNMENTS)}, got {align!r}")
-        if max_dt <= 0 or fps <= 0:
-            raise ConfigError(f"poses.max_dt and poses.fps must be positive, got {max_dt} and {fps}")
-        self.path, self.format, self.max_dt, self.align, self.fps = path, format, float(max_dt), align, float(fps)
+        max_dt, fps = _positive("poses.max_dt", max_dt), _positive("poses.fps", fps)
+        self.path, self.format, self.max_dt, self.align, self.fps = path, format, max_dt, align, fps
         self._cache: dict[str, tuple[Trajectory, str]] = {}
+        self._rows: dict[str, dict[int, int]] = {}  # Redwood .log: frame id -> row, per file
         self.alignment: dict[str, dict] = {}
 
     def file_for(self, scene: str) -> Path:
@@ -51,7 +64,12 @@ class TrajectoryFilePoses(PoseSource):
         key = str(path)
         if key not in self._cache:
             fmt = self.format or detect_format(path)
-            self._cache[key] = (read_trajectory(path, fmt, self.fps), fmt)
+            if fmt == "redwood":
+                ids, traj = read_redwood_log(path, fps=self.fps)
+                self._rows[key] = {i: row for row, i in enumerate(ids)}  # a repeated id keeps its last pose
+            else:
+                traj = read_trajectory(path, fmt, self.fps)
+            self._cache[key] = (traj, fmt)
         return self._cache[key]
 
     def lookup(self, scene: str, timestamp: float) -> torch.Tensor | None:
@@ -61,7 +79,13 @@ class TrajectoryFilePoses(PoseSource):
             k = int(nearest_indices(np.array([timestamp]), traj.timestamps.numpy(), self.max_dt)[0])
         else:
             index = int(round(timestamp * self.fps))
-            k = index if abs(timestamp * self.fps - index) < 1e-3 and 0 <= index < len(traj) else -1
+            rows = self._rows.get(str(self.file_for(scene)))
+            if abs(timestamp * self.fps - index) >= 1e-3:
+                k = -1
+            elif rows is not None:  # Redwood .log: by the stored frame id
+                k = rows.get(index, -1)
+            else:  # 4x4 rows, KITTI: one pose per frame, row = index
+                k = index if 0 <= index < len(traj) else -1
         if k < 0:
             return None
         T = traj.T_wc[k]
