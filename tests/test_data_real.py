@@ -148,3 +148,39 @@ def test_image_size_resizes_frames_and_scales_intrinsics(seven_scenes):
 def test_every_n_subsamples(seven_scenes):
     ds = FramesDataset(seven_scenes.root, every_n=10)
     assert [r.frame_id for r in ds.records] == [f"frame-{i:06d}" for i in range(0, 50, 10)]
+
+
+def test_scannet_registers_depth_sized_labels_of_an_offset_colour_camera(tmp_path, seven_scenes):
+    """Colour and labels at 640x480 but in a colour camera whose principal point sits 12 px to the right of
+    the depth camera's: both come back onto the depth grid, together."""
+    import shutil
+
+    import cv2
+
+    frame = seven_scenes[0]
+    folder = tmp_path / "scene0000_00"
+    for sub in ("color", "depth", "pose", "intrinsic", "label-filt"):
+        (folder / sub).mkdir(parents=True)
+    K_d = frame.K.numpy().astype(np.float64)
+    K_c = K_d.copy()
+    K_c[0, 2] += 12
+    for name, K in (("intrinsic_color.txt", K_c), ("intrinsic_depth.txt", K_d)):
+        M = np.eye(4)
+        M[:3, :3] = K
+        np.savetxt(folder / "intrinsic" / name, M)
+    stripes = np.where((np.arange(640) // 8) % 2 == 0, 1, 2).astype(np.uint16)[None].repeat(480, 0)
+    shifted = np.zeros_like(stripes)
+    shifted[:, 12:] = stripes[:, :-12]  # the colour camera sees depth pixel u at u + 12
+    rgb = (frame.rgb.permute(1, 2, 0).numpy() * 255 + 0.5).astype(np.uint8)
+    rgb_c = np.zeros_like(rgb)
+    rgb_c[:, 12:] = rgb[:, :-12]
+    cv2.imwrite(str(folder / "color" / "0.jpg"), cv2.cvtColor(rgb_c, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 98])
+    cv2.imwrite(str(folder / "depth" / "0.png"), np.round(frame.depth[0].numpy() * 1000).astype(np.uint16))
+    cv2.imwrite(str(folder / "label-filt" / "0.png"), shifted)
+    np.savetxt(folder / "pose" / "0.txt", frame.T_wc.numpy())
+    shutil.copy(shared_path("scannet_meta", "scannetv2-labels.combined.tsv"), tmp_path / "scannetv2-labels.combined.tsv")
+    loaded = ScanNetDataset(tmp_path)[0]
+    expected = torch.from_numpy(np.where(stripes == 1, 1, 5))  # raw 1 wall -> 1, raw 2 chair -> 5
+    inner = (slice(None), slice(0, 620))  # the colour camera does not see the rightmost 12 depth columns
+    assert float((loaded.label[inner] == expected[inner]).float().mean()) > 0.99
+    assert float((loaded.rgb[:, :, :620] - frame.rgb[:, :, :620]).abs().mean()) < 0.02

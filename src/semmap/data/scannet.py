@@ -139,16 +139,18 @@ class ScanNetDataset(RGBDDataset):
             raise DataError(record.files["depth"], f"depth image is {depth_raw.shape[1]}x{depth_raw.shape[0]}, "
                                                    f"other frames of the scene are {K_d.width}x{K_d.height}")
         map_x, map_y = _maps(K_c, K_d)
-        if rgb.shape[:2] != depth_raw.shape or K_c != K_d:
+        registered = rgb.shape[:2] != depth_raw.shape or K_c != K_d  # colour camera != depth camera
+        if registered:
             rgb = cv2.remap(rgb, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         label = None
         if "label" in record.files:
             raw = read_label_png(record.files["label"])
-            if raw.shape == depth_raw.shape:
+            if raw.shape == (K_c.height, K_c.width):  # labels are drawn on the colour image
+                if registered:
+                    raw = cv2.remap(raw.astype(np.float32), map_x, map_y, cv2.INTER_NEAREST,
+                                    borderMode=cv2.BORDER_CONSTANT, borderValue=0).astype(np.int64)
+            elif raw.shape == depth_raw.shape:  # already on the depth grid
                 pass
-            elif raw.shape == (K_c.height, K_c.width):
-                raw = cv2.remap(raw.astype(np.float32), map_x, map_y, cv2.INTER_NEAREST,
-                                borderMode=cv2.BORDER_CONSTANT, borderValue=0).astype(np.int64)
             else:
                 raise DataError(record.files["label"], f"label image is {raw.shape[1]}x{raw.shape[0]}: neither the "
                                                        "colour nor the depth resolution")
