@@ -16,7 +16,7 @@ from semmap.errors import ConfigError
 from semmap.refine import FastDenseCRF, PyDenseCRF, labels
 from semmap.refine.search import PARAMS, candidates, check_ranges
 from semmap.refine.synthetic import coarse_probs
-from semmap.tasks.crf_compare import compare
+from semmap.tasks.crf_compare import compare, compare_iterations
 from semmap.tasks.crf_search import (SegmentedFrame, best_trial, params_file_text, random_search, score,
                                      select_frames)
 
@@ -119,6 +119,17 @@ def test_compare_reports_agreement_time_and_gain_per_backend(val_frames):
     assert abs(report["acc_gain"]["fast"]["5"] - report["acc_gain"]["pydensecrf"]["5"]) <= 0.005
 
 
+def test_compare_always_measures_against_no_crf():
+    assert compare_iterations([3, 1]) == [0, 1, 3]
+    assert compare_iterations([5, 5.0, 0]) == [0, 5]
+    with pytest.raises(ConfigError, match="task.iterations lists no CRF iterations"):
+        compare_iterations([])
+    with pytest.raises(ConfigError, match="task.iterations must be a list of CRF iterations, e.g. \\[0,1,5\\], got 3"):
+        compare_iterations(3)
+    with pytest.raises(ValueError, match=r"refiners at I = 0.*got I = \[2\]"):
+        compare({"fast": {2: FastDenseCRF(iterations=2)}}, [], progress=False)
+
+
 # --- the tasks end to end (a small network with random weights: the plumbing, files and errors) -----------
 
 def evaluate(*overrides: str) -> subprocess.CompletedProcess:
@@ -161,10 +172,10 @@ def test_crf_search_task_writes_trials_and_a_loadable_parameter_file(checkpoint,
 @pytest.mark.slow
 def test_crf_compare_task_report(checkpoint, tmp_path):
     run = evaluate("task=crf_compare", f"ckpt_path={checkpoint}", f"output_dir={tmp_path}", "task.frames=2",
-                   "task.iterations=[0,1,3]", "data.image_size=[96,128]")
+                   "task.iterations=[3,1]", "data.image_size=[96,128]")  # I = 0 is added: the baseline
     assert run.returncode == 0, run.stderr
     report = json.loads((tmp_path / "report.json").read_text())
-    assert set(report["agreement"]) == {"0", "1", "3"}
+    assert report["iterations"] == [0, 1, 3] and set(report["agreement"]) == {"0", "1", "3"}
     assert set(report["ms"]) == set(report["acc_gain"]) == {"pydensecrf", "fast"}
     assert set(report["ms"]["fast"]) == {"0", "1", "3"} and report["acc_gain"]["fast"]["0"] == 0.0
     assert min(report["agreement"].values()) >= 0.97

@@ -10,4 +10,4 @@ task:
     _partial_: true
   split: null                       # the checkpoint's train | val | test scenes, or null for every frame
   frames: 6                         # frames compared, evenly spaced
-  iterations: [0, 1, 2, 3, 4, 5]
+  iterations: [0, 1, 2, 3, 4, 5]   # I = 0 (no CRF) is always added: acc_gain is measured against it

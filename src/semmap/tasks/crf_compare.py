@@ -8,6 +8,7 @@ that at I = 0; null without labels), plus the accuracies themselves. Also report
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
@@ -33,9 +34,20 @@ from semmap.utils.io import write_json_atomic, write_text_atomic  # noqa: E402
 BACKENDS = ("pydensecrf", "fast")
 
 
+def compare_iterations(listed) -> list[int]:
+    """task.iterations, checked, with I = 0 always in (the baseline every acc_gain is measured against)."""
+    if isinstance(listed, (str, bytes)) or not isinstance(listed, Sequence):
+        raise ConfigError(f"task.iterations must be a list of CRF iterations, e.g. [0,1,5], got {listed!r}")
+    if not listed:
+        raise ConfigError("task.iterations lists no CRF iterations to compare")
+    return sorted({0, *(check_iterations(I) for I in listed)})
+
+
 def compare(refiners: dict[str, dict[int, object]], frames: list[SegmentedFrame], progress: bool = True) -> dict:
     """Run every backend at every I on every frame. refiners: {backend: {I: refine}} -> the report's figures."""
     iterations = sorted(next(iter(refiners.values())))
+    if 0 not in iterations:
+        raise ValueError(f"compare needs refiners at I = 0, the baseline of acc_gain; got I = {iterations}")
     same = {I: 0 for I in iterations}
     pixels = 0
     ms = {b: {I: [] for I in iterations} for b in refiners}
@@ -56,7 +68,7 @@ def compare(refiners: dict[str, dict[int, object]], frames: list[SegmentedFrame]
             same[I] += int(sum((first == other).sum() for other in rest)) if rest else first.numel()
     labelled = any(f.label is not None for f in frames)
     metrics = {b: {I: metrics_from_confusion(cms[b][I]) for I in iterations} for b in refiners}
-    base = iterations[0]
+    base = 0
     key = lambda I: str(I)  # noqa: E731 - JSON object keys are strings
     report = {
         "iterations": iterations,
@@ -107,9 +119,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     if not cfg.get("ckpt_path"):
         raise ConfigError("ckpt_path must be set: python evaluate.py task=crf_compare ckpt_path=CKPT data=... ")
     check_iterations(cfg.crf.iterations)
-    iterations = sorted({check_iterations(I) for I in cfg.task.iterations})
-    if not iterations:
-        raise ConfigError("task.iterations lists no CRF iterations to compare")
+    iterations = compare_iterations(cfg.task.iterations)
     net, meta = load_segmenter(cfg.ckpt_path, num_classes=NUM_CLASSES)
     dataset = scene_split(instantiate(cfg.data.dataset), meta, cfg.task.get("split"), cfg.ckpt_path)
     indices = select_frames(dataset, None, int(cfg.task.frames))
