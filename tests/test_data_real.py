@@ -184,3 +184,24 @@ def test_scannet_registers_depth_sized_labels_of_an_offset_colour_camera(tmp_pat
     inner = (slice(None), slice(0, 620))  # the colour camera does not see the rightmost 12 depth columns
     assert float((loaded.label[inner] == expected[inner]).float().mean()) > 0.99
     assert float((loaded.rgb[:, :, :620] - frame.rgb[:, :, :620]).abs().mean()) < 0.02
+
+
+def test_nearest_resizing_keeps_pixel_centres_where_the_intrinsics_put_them():
+    """Depth and labels shrunk by 3 take the centre pixel of each 3x3 block: the point the scaled K maps to."""
+    from semmap.data.base import resize_frame
+    from semmap.data.transforms import rescale
+    from semmap.mapping.frames import prediction_grid
+    from semmap.types import RGBDFrame
+
+    H, W = 90, 120
+    cols = torch.arange(W, dtype=torch.float32)[None].expand(H, W)
+    K = torch.tensor([[100.0, 0, 59.5], [0, 100.0, 44.5], [0, 0, 1]])
+    frame = RGBDFrame(rgb=torch.zeros(3, H, W), depth=(1 + cols)[None].clone(), K=K,
+                      label=(cols.long() % 20) + 1)
+    centre_cols = torch.arange(W // 3) * 3 + 1
+    for small in (resize_frame(frame, (H // 3, W // 3)), prediction_grid(frame, 1.0, 1 / 3)):
+        assert torch.equal(small.depth[0, 0], 1 + centre_cols.float())
+        assert torch.equal(small.label[0], centre_cols % 20 + 1)
+        assert float(small.K[0, 2]) == pytest.approx((59.5 + 0.5) / 3 - 0.5)  # K's centre of column 0 is source 1
+    _, depth, label = rescale(frame.rgb, frame.depth, frame.label, 1 / 3)
+    assert torch.equal(depth[0, 0], 1 + centre_cols.float()) and torch.equal(label[0], centre_cols % 20 + 1)

@@ -58,10 +58,10 @@ def resize_frame(frame: RGBDFrame, image_size: tuple[int, int] | None) -> RGBDFr
     shrink = height * width < frame.height * frame.width
     rgb = cv2.resize(frame.rgb.permute(1, 2, 0).numpy(), (width, height),
                      interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
-    depth = cv2.resize(frame.depth[0].numpy(), (width, height), interpolation=cv2.INTER_NEAREST)
+    depth = cv2.resize(frame.depth[0].numpy(), (width, height), interpolation=cv2.INTER_NEAREST_EXACT)
     label = None
     if frame.label is not None:
-        label = cv2.resize(frame.label.numpy().astype(np.int32), (width, height), interpolation=cv2.INTER_NEAREST)
+        label = cv2.resize(frame.label.numpy().astype(np.int32), (width, height), interpolation=cv2.INTER_NEAREST_EXACT)
         label = torch.from_numpy(label.astype(np.int64))
     K = frame.intrinsics.resized(height, width).K
     return frame.with_(rgb=torch.from_numpy(np.clip(rgb, 0, 1)).permute(2, 0, 1).contiguous(),

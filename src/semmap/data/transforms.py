@@ -18,12 +18,14 @@ def normalize_rgbd(rgb: Tensor, depth: Tensor, max_depth: float) -> Tensor:
 
 
 def rescale(rgb: Tensor, depth: Tensor, label: Tensor, factor: float) -> tuple[Tensor, Tensor, Tensor]:
-    """Resize by a linear factor: rgb bilinear, depth and label nearest. (3,H,W), (1,H,W), (H,W)."""
+    """Resize by a linear factor: rgb bilinear, depth and label nearest, pixel centres aligned.
+
+    (3,H,W), (1,H,W), (H,W) -> the same at round(H * factor) x round(W * factor)."""
     H, W = label.shape
     size = (max(1, round(H * factor)), max(1, round(W * factor)))
     rgb = F.interpolate(rgb[None], size=size, mode="bilinear", align_corners=False, antialias=factor < 1)[0]
-    depth = F.interpolate(depth[None], size=size, mode="nearest")[0]
-    label = F.interpolate(label[None, None].float(), size=size, mode="nearest")[0, 0].long()
+    depth = F.interpolate(depth[None], size=size, mode="nearest-exact")[0]
+    label = F.interpolate(label[None, None].float(), size=size, mode="nearest-exact")[0, 0].long()
     return rgb, depth, label
 
 

@@ -58,10 +58,10 @@ def prediction_grid(frame: RGBDFrame, crop: float = 1.0, rescale: float = 1.0) -
         H, W = max(1, round(h * rescale)), max(1, round(w * rescale))
         rgb = torch.from_numpy(cv2.resize(np.ascontiguousarray(rgb.permute(1, 2, 0).numpy()), (W, H),
                                           interpolation=cv2.INTER_AREA)).permute(2, 0, 1).contiguous()
-        depth = torch.from_numpy(cv2.resize(depth[0].numpy(), (W, H), interpolation=cv2.INTER_NEAREST))[None]
+        depth = torch.from_numpy(cv2.resize(depth[0].numpy(), (W, H), interpolation=cv2.INTER_NEAREST_EXACT))[None]
         if label is not None:
             label = torch.from_numpy(cv2.resize(label.numpy().astype(np.int32), (W, H),
-                                                interpolation=cv2.INTER_NEAREST).astype(np.int64))
+                                                interpolation=cv2.INTER_NEAREST_EXACT).astype(np.int64))
         intr = intr.resized(H, W)
     return frame.with_(rgb=rgb.contiguous(), depth=depth.contiguous(), label=label, K=intr.K)
 
