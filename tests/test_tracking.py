@@ -5,10 +5,11 @@ import numpy as np
 import pytest
 import torch
 
+from semmap.errors import ConfigError
 from semmap.evaluation.trajectory import evaluate_trajectory
 from semmap.geometry.se3 import invert
 from semmap.tracking.features import OrbExtractor, keypoint_depth, to_gray
-from semmap.tracking.orb import OrbTracker
+from semmap.tracking.orb import OrbTracker, hamming
 
 ATE_GOAL = 0.01  # metres: the issue's goal on synthetic scenes and on the 7-Scenes frames
 
@@ -139,6 +140,43 @@ def test_keypoint_depth_rejects_holes_edges_and_range():
     uv = np.array([[10, 10], [19, 10], [20, 10], [5, 5], [6, 6], [5, 35], [30, 30]], np.float32)
     d = keypoint_depth(depth, uv, 0.1, 8.0)
     assert d.tolist() == [2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0]
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"n_features": None}, "poses.n_features must be a whole number >= 50, got None"),
+    ({"n_features": 10}, "poses.n_features must be a whole number >= 50, got 10"),
+    ({"scale_factor": "big"}, "poses.source.extractor.scale_factor must be in (1, 2), got 'big'"),
+    ({"n_levels": 0}, "poses.source.extractor.n_levels must be a whole number >= 1, got 0"),
+    ({"min_fast_threshold": 30}, "poses.source.extractor.min_fast_threshold must be a whole number in "
+                                 "1..fast_threshold (20), got 30"),
+    ({"min_fraction": float("nan")}, "poses.source.extractor.min_fraction must be in (0, 1], got nan"),
+])
+def test_bad_extractor_settings_are_config_errors_naming_the_key(kwargs, message):
+    with pytest.raises(ConfigError) as error:
+        OrbExtractor(**kwargs)
+    assert str(error.value) == message
+
+
+def test_bad_anchor_is_a_config_error():
+    with pytest.raises(ConfigError) as error:
+        OrbTracker(anchor="foo")
+    assert str(error.value) == "poses.anchor must be one of gt, identity, got 'foo'"
+
+
+def test_numpy_pin_covers_bitwise_count():
+    """tracking/orb.py's hamming() uses np.bitwise_count (numpy >= 2.0): pyproject must not allow older."""
+    import re
+    import tomllib
+
+    from conftest import REPO
+
+    deps = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
+    (pin,) = [d for d in deps if re.match(r"numpy\b", d)]
+    lowest = re.fullmatch(r"numpy\s*(>=|==)\s*(\d+)\.(\d+).*", pin)
+    assert lowest is not None, pin
+    assert (int(lowest[2]), int(lowest[3])) >= (2, 0), pin
+    a = np.array([[0b1011, 0xFF]], dtype=np.uint8)
+    assert hamming(a, np.zeros_like(a)).tolist() == [11]
 
 
 def test_lost_frame_gets_no_pose_and_tracking_recovers(seven_frames):

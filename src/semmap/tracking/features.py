@@ -4,9 +4,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import cv2
 import numpy as np
 import torch
+
+from semmap.errors import ConfigError
+
+EXTRACTOR_KEY = "poses.source.extractor"  # where poses=orb configures the extractor
 
 
 @dataclass
@@ -34,6 +40,17 @@ def to_gray(rgb: torch.Tensor) -> np.ndarray:
     return np.clip(gray, 0, 255, out=gray).astype(np.uint8)
 
 
+def setting(key: str, value, ok, needs: str) -> float:
+    """A finite number from the config for which ok(value) holds, or a ConfigError naming the key and value."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        number = math.nan
+    if isinstance(value, bool) or not math.isfinite(number) or not ok(number):
+        raise ConfigError(f"{key} must be {needs}, got {value!r}")
+    return number
+
+
 class OrbExtractor:
     """cv2 ORB with an adaptive FAST threshold.
 
@@ -45,8 +62,19 @@ class OrbExtractor:
     def __init__(self, n_features: int = 1000, scale_factor: float = 1.2, n_levels: int = 8,
                  fast_threshold: int = 20, min_fast_threshold: int = 5, min_fraction: float = 0.6,
                  edge_threshold: int = 19):
-        if n_features < 50 or not 1.0 < scale_factor < 2.0 or n_levels < 1:
-            raise ValueError("ORB needs n_features >= 50, 1 < scale_factor < 2, n_levels >= 1")
+        n_features = setting("poses.n_features", n_features, lambda v: v >= 50 and v.is_integer(),
+                             "a whole number >= 50")
+        scale_factor = setting(f"{EXTRACTOR_KEY}.scale_factor", scale_factor, lambda v: 1.0 < v < 2.0, "in (1, 2)")
+        n_levels = setting(f"{EXTRACTOR_KEY}.n_levels", n_levels, lambda v: v >= 1 and v.is_integer(),
+                           "a whole number >= 1")
+        fast_threshold = setting(f"{EXTRACTOR_KEY}.fast_threshold", fast_threshold,
+                                 lambda v: 1 <= v <= 255 and v.is_integer(), "a whole number in 1..255")
+        min_fast_threshold = setting(f"{EXTRACTOR_KEY}.min_fast_threshold", min_fast_threshold,
+                                     lambda v: 1 <= v <= fast_threshold and v.is_integer(),
+                                     f"a whole number in 1..fast_threshold ({fast_threshold:g})")
+        min_fraction = setting(f"{EXTRACTOR_KEY}.min_fraction", min_fraction, lambda v: 0 < v <= 1, "in (0, 1]")
+        edge_threshold = int(setting(f"{EXTRACTOR_KEY}.edge_threshold", edge_threshold,
+                                     lambda v: v >= 0 and v.is_integer(), "a whole number >= 0"))
         self.n_features, self.scale_factor, self.n_levels = int(n_features), float(scale_factor), int(n_levels)
         self.max_threshold, self.min_threshold = int(fast_threshold), int(min_fast_threshold)
         self.min_fraction = float(min_fraction)

@@ -4,7 +4,8 @@ Frames are associated to poses by timestamp within `max_dt` (TUM files), or by f
 no timestamps: the index of a frame is round(timestamp * fps), as every loader here stamps frames native
 index / 30 s, so subsampled sequences (every_n) still find their poses. 4x4 rows and KITTI hold one pose per
 frame (row = index); Redwood .log stores each pose's frame id, which is looked up (ids may have gaps). Frames
-without a pose get None and are counted; none is guessed. `align` (sim3 | se3 | none) maps the file's poses onto the frames' ground truth.
+without a pose get None and are counted; none is guessed. `align` (sim3 | se3 | none) maps the file's poses
+onto the frames' ground truth.
 """
 
 from __future__ import annotations

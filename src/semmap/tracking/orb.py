@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
+from semmap.errors import ConfigError
 from semmap.tracking.features import FrameFeatures, OrbExtractor, to_gray
 from semmap.tracking.map import MapStore
 from semmap.tracking.pose import pnp_ransac, project, refine_pose
@@ -83,7 +84,7 @@ class OrbTracker(PoseSource):
                  cull_min_found_ratio: float = 0.25, cull_min_observations: int = 2, max_lost: int = 5,
                  anchor: str = "gt"):
         if anchor not in ANCHORS:
-            raise ValueError(f"anchor must be one of {ANCHORS}, got {anchor!r}")
+            raise ConfigError(f"poses.anchor must be one of {', '.join(ANCHORS)}, got {anchor!r}")
         self.extractor = extractor or OrbExtractor()
         self.min_depth, self.max_depth = float(min_depth), float(max_depth)
         self.depth_sigma = tuple(float(v) for v in depth_sigma)
