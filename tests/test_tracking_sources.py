@@ -121,6 +121,28 @@ def test_file_source_config_errors(tmp_path, seven_scenes):
         TrajectoryFilePoses("x.txt", fps=-1)
 
 
+def test_a_segment_that_cannot_be_aligned_is_reported_not_fatal():
+    from semmap.geometry.se3 import make_transform
+    from semmap.tasks.track import evaluate_track
+    from semmap.tracking.source import PoseTrack
+
+    # segment 0 moves along a curve, segment 1 along a straight line (collinear: se3 alignment is undetermined)
+    curve = [torch.tensor([0.1 * k, 0.02 * k * k, 0.0]) for k in range(6)]
+    line = [torch.tensor([0.1 * k, 0.0, 0.0]) for k in range(6, 12)]
+    poses = [make_transform(torch.eye(3, dtype=torch.float64), p.to(torch.float64)) for p in curve + line]
+    track = PoseTrack(poses, torch.arange(12, dtype=torch.float64) / 30, ["s"] * 12, [str(k) for k in range(12)],
+                      [0] * 6 + [1] * 6, [T.clone() for T in poses])
+    comparisons, units = evaluate_track(track, "se3", 0.01, 1)
+    assert list(comparisons) == ["s#segment0"]
+    assert units["s#segment0"]["evaluated"] and units["s#segment0"]["ate_rmse"] == pytest.approx(0.0, abs=1e-9)
+    assert units["s#segment1"] == {"evaluated": False, "poses": 6, "why": "cannot align the trajectories: points "
+                                   "are (nearly) collinear: the rotation is not determined"}
+    with pytest.raises(ConfigError, match="align must be one of se3, sim3, none, got 'affine'"):
+        evaluate_track(track, "affine", 0.01, 1)
+    with pytest.raises(ConfigError, match="rpe_delta must be a whole number of frames >= 1, got 0"):
+        evaluate_track(track, "se3", 0.01, 0)
+
+
 def evaluate(args, cwd=REPO):
     return subprocess.run([sys.executable, str(REPO / "evaluate.py"), *args], capture_output=True, text=True, cwd=cwd)
 

@@ -2,27 +2,35 @@
 
 from __future__ import annotations
 
+import logging
+import math
 import time
 from pathlib import Path
 
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
-from semmap.errors import DataError
-from semmap.evaluation.trajectory import compare_trajectories, pooled_report
+from semmap.errors import ConfigError, DataError
+from semmap.evaluation.trajectory import ALIGNMENTS, TrajectoryEvaluationError, compare_trajectories, pooled_report
 from semmap.evaluation.trajectory_plot import plot_trajectory_comparison
 from semmap.formats.trajectory import write_tum
 from semmap.tracking.export import write_map_points_ply
 from semmap.tracking.source import PoseTrack
 from semmap.utils.io import write_json_atomic
 
+log = logging.getLogger(__name__)
 REPORTED_INFO = ("frames", "with_pose", "without_pose", "lost", "relocalised", "restarts", "segments", "keyframes",
                  "map_points", "mean_observations", "mean_inliers", "mean_features", "min_fast_threshold_used",
                  "tracking_fps")
 
 
 def evaluate_track(track: PoseTrack, align: str, max_dt: float, delta: int):
-    """Per (scene, segment) comparisons against the frames' ground truth -> (comparisons, per-unit reports)."""
+    """Per (scene, segment) comparisons against the frames' ground truth -> (comparisons, per-unit reports).
+
+    A segment that cannot be compared (too few poses, no overlap in time, a degenerate alignment) is reported with
+    evaluated False and why; the others are still evaluated.
+    """
+    check_evaluation(align, max_dt, delta)
     comparisons, units = {}, {}
     for scene in dict.fromkeys(track.scenes):
         ref = track.ground_truth_trajectory(scene)
@@ -35,9 +43,24 @@ def evaluate_track(track: PoseTrack, align: str, max_dt: float, delta: int):
             if len(est) < delta + 2:
                 units[name] = {"evaluated": False, "poses": len(est), "why": "too few poses to align"}
                 continue
-            comparisons[name] = compare_trajectories(est, ref, align, max_dt, delta)
+            try:
+                comparisons[name] = compare_trajectories(est, ref, align, max_dt, delta)
+            except TrajectoryEvaluationError as error:
+                log.warning("%s: not evaluated: %s", name, error)
+                units[name] = {"evaluated": False, "poses": len(est), "why": str(error)}
+                continue
             units[name] = {"evaluated": True, **comparisons[name].report}
     return comparisons, units
+
+
+def check_evaluation(align, max_dt, delta) -> None:
+    """align, max_dt and rpe_delta are the user's: wrong ones are ConfigErrors, not unevaluated segments."""
+    if align not in ALIGNMENTS:
+        raise ConfigError(f"align must be one of {', '.join(ALIGNMENTS)}, got {align!r}")
+    if isinstance(max_dt, bool) or not isinstance(max_dt, (int, float)) or not math.isfinite(max_dt) or max_dt <= 0:
+        raise ConfigError(f"max_dt must be a positive number of seconds, got {max_dt!r}")
+    if isinstance(delta, bool) or not isinstance(delta, (int, float)) or not float(delta).is_integer() or delta < 1:
+        raise ConfigError(f"rpe_delta must be a whole number of frames >= 1, got {delta!r}")
 
 
 def format_summary(report: dict) -> str:
@@ -62,6 +85,7 @@ def format_summary(report: dict) -> str:
 
 
 def run(cfg: DictConfig, output_dir: Path) -> dict:
+    check_evaluation(cfg.align, cfg.max_dt, cfg.rpe_delta)  # before tracking, which takes long
     dataset = instantiate(cfg.data.dataset)
     if len(dataset) == 0:
         raise DataError(getattr(dataset, "root", "dataset"), "holds no frames to track")
@@ -71,7 +95,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     seconds = time.perf_counter() - start
     report = {"poses": cfg.poses.name, "align": str(cfg.align), "fps": len(track) / seconds}
     report.update({k: track.info[k] for k in REPORTED_INFO if k in track.info})
-    comparisons, units = evaluate_track(track, str(cfg.align), float(cfg.max_dt), int(cfg.rpe_delta))
+    comparisons, units = evaluate_track(track, cfg.align, float(cfg.max_dt), int(cfg.rpe_delta))
     if comparisons:
         report.update(pooled_report(list(comparisons.values())))
     else:
