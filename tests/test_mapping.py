@@ -256,6 +256,16 @@ def test_teleports_and_missing_poses():
     poses[1] = None
     kept, jumped = drop_teleports(poses, max_jump_m=0.5, max_jump_deg=30)
     assert kept == [0, 2, 4, 5] and jumped == [3]
+    smooth = [torch.eye(4, dtype=torch.float64) for _ in range(5)]
+    for i, T in enumerate(smooth):
+        T[0, 3] = 0.02 * i
+    first_bad = [T.clone() for T in smooth]
+    first_bad[0][0, 3] = 3.0  # the very first pose is the one that jumps
+    assert drop_teleports(first_bad, 0.5, 30) == ([1, 2, 3, 4], [0])
+    turned = [T.clone() for T in smooth]
+    turned[2][:3, :3] = torch.tensor([[1.0, 0, 0], [0, -1, 0], [0, 0, -1]], dtype=torch.float64)  # 180 degrees
+    assert drop_teleports(turned, 0.5, 30) == ([0, 1, 3, 4], [2])
+    assert drop_teleports([None, None], 0.5, 30) == ([], [])
     assert method_keys(["single_view", "bayes", "max"], [0.02, 0.04]) == \
         ["single_view", "bayes_0.02", "bayes_0.04", "max_0.02", "max_0.04"]
     with pytest.raises(ConfigError):
@@ -296,6 +306,10 @@ def test_npz_and_ply_round_trip(tmp_path):
     assert (ply["label"] == e["label"].numpy()).all()
     with pytest.raises(DataError):
         load_npz(tmp_path / "absent.npz")
+    truncated = tmp_path / "truncated.npz"
+    truncated.write_bytes((tmp_path / "m.npz").read_bytes()[:200])
+    with pytest.raises(DataError, match="truncated.npz: cannot be read as a semantic map"):
+        load_npz(truncated)
 
 
 def test_interrupted_write_leaves_no_file(tmp_path, monkeypatch):

@@ -178,7 +178,9 @@ def test_bad_input_is_refused_with_one_line(tmp_path):
 @pytest.mark.parametrize("overrides, needle", [(["labels=segmenter"], "ckpt_path"),
                                                (["map.methods=[tsdf]"], "unknown method"),
                                                (["map.crop=2"], "map.crop"), (["map.skip=0"], "map.skip"),
-                                               (["map.resolutions=[-0.1]"], "positive")])
+                                               (["map.resolutions=[-0.1]"], "positive"),
+                                               (["map.resolutions=[abc]"], "map.resolutions must be a number"),
+                                               (["map.max_jump_m=far"], "map.max_jump_m must be a number")])
 def test_bad_settings_are_refused(scene, tmp_path, overrides, needle):
     from semmap.errors import SemmapError
 

@@ -124,7 +124,9 @@ def test_max_range_truncates_rays_like_octomap():
 
 
 def test_origin_outside_the_tree_is_refused():
-    with pytest.raises(ValueError, match="outside the octree"):
+    from semmap.errors import SemmapError
+
+    with pytest.raises(SemmapError, match=r"outside the octree at resolution 0.02 m .*655.36 m.*metres"):
         scan_keys(torch.tensor([1e4, 0.0, 0.0]), torch.zeros(3, 3), 0.02)
 
 

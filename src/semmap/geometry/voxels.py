@@ -14,12 +14,18 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from semmap.errors import SemmapError
+
 TREE_DEPTH = 16
 TREE_MAX_VAL = 1 << (TREE_DEPTH - 1)  # 32768
 KEY_LIMIT = 1 << TREE_DEPTH  # keys are 0 .. 65535
 EMPTY = -1  # marks a free hash slot; packed keys are never negative
 RANK_TABLE_CELLS = 1 << 24  # larger scan boxes find their voxels by binary search
 _HASH_MULT = -7046029254386353131  # 0x9E3779B97F4A7C15 as a signed int64 (Fibonacci hashing)
+
+
+class OutsideTreeError(SemmapError, ValueError):
+    """A sensor origin beyond the 16-bit octree at the map's resolution."""
 
 
 # -- keys ---------------------------------------------------------------------------------------------------------
@@ -460,7 +466,9 @@ def scan_keys(origin: Tensor, points: Tensor, resolution: float, max_range: floa
     a = scaled_coords(o32[None], resolution)[0]
     ka = torch.floor(a).long()
     if not bool(keys_in_range(ka[None] + TREE_MAX_VAL)[0]):
-        raise ValueError(f"sensor origin {origin.tolist()} lies outside the octree at resolution {resolution}")
+        raise OutsideTreeError(f"sensor origin {[round(v, 3) for v in origin.tolist()]} lies outside the octree at "
+                               f"resolution {resolution} m (it spans +-{TREE_MAX_VAL * resolution:g} m per axis; "
+                               f"are the poses in metres?)")
     far = None
     ends32 = p32
     if max_range > 0:

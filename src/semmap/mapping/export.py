@@ -6,6 +6,7 @@ Every file is written to a temporary name beside the target and renamed when com
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -142,8 +143,8 @@ def load_npz(path: str | Path, device=None) -> VoxelMap:
     try:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
-            arrays = {k: torch.from_numpy(data[k].copy()) for k in data.files if k != "meta"}
-    except (ValueError, OSError, KeyError, json.JSONDecodeError) as error:
+            arrays = {k: torch.from_numpy(data[k].copy()).to(device or "cpu") for k in data.files if k != "meta"}
+    except (ValueError, OSError, KeyError, json.JSONDecodeError, zipfile.BadZipFile) as error:
         raise DataError(path, f"cannot be read as a semantic map (.npz) ({error})") from None
     if meta.get("format") != NPZ_FORMAT:
         raise DataError(path, f"is not a {NPZ_FORMAT} file")

@@ -25,7 +25,7 @@ from semmap.classes import NUM_CLASSES, UNLABELLED
 from semmap.errors import ConfigError, SemmapError
 from semmap.evaluation.maps import Score2D, multiview_statistics, score_3d, voxel_majority
 from semmap.evaluation.segmentation import confusion_matrix, metrics_from_confusion
-from semmap.geometry.voxels import scan_keys
+from semmap.geometry.voxels import OutsideTreeError, scan_keys
 from semmap.mapping.export import save_npz, write_bt, write_ply
 from semmap.mapping.frames import LabelledFrame, depth_validity, grid_to_frame_pixels, prediction_grid, \
     unproject_pixels
@@ -69,25 +69,38 @@ def rotation_angle_deg(R: torch.Tensor) -> float:
 
 
 def drop_teleports(poses: list, max_jump_m: float, max_jump_deg: float) -> tuple[list[int], list[int]]:
-    """Indices of frames whose pose is continuous with the last accepted one, and of those that jump.
+    """Indices of frames whose pose is continuous with the trajectory, and of those that jump.
 
-    A jump: more than max_jump_m of translation or max_jump_deg of rotation per frame of index gap.
+    A jump: more than max_jump_m of translation or max_jump_deg of rotation per frame of index gap. The
+    trajectory is anchored on its longest run of mutually continuous poses and grown from there in both
+    directions, each pose compared with the last one accepted; so a bad first pose is the one dropped.
     """
-    kept, jumped, last = [], [], None
-    for i, T in enumerate(poses):
-        if T is None:
-            continue
-        if last is not None:
-            gap = i - last
-            T_prev = poses[last]
-            moved = float((T[:3, 3] - T_prev[:3, 3]).norm())
-            turned = rotation_angle_deg(T_prev[:3, :3].T @ T[:3, :3])
-            if moved > max_jump_m * gap or turned > max_jump_deg * gap:
+
+    def jumps(i: int, j: int) -> bool:
+        gap = abs(j - i)
+        moved = float((poses[j][:3, 3] - poses[i][:3, 3]).norm())
+        turned = rotation_angle_deg(poses[i][:3, :3].T @ poses[j][:3, :3])
+        return moved > max_jump_m * gap or turned > max_jump_deg * gap
+
+    valid = [i for i, T in enumerate(poses) if T is not None]
+    if not valid:
+        return [], []
+    runs, start = [], 0
+    for n in range(1, len(valid) + 1):
+        if n == len(valid) or jumps(valid[n - 1], valid[n]):
+            runs.append((start, n))
+            start = n
+    anchor = max(runs, key=lambda r: r[1] - r[0])[0]  # the first of the longest runs
+    kept, jumped = [valid[anchor]], []
+    for order in (valid[anchor + 1:], valid[anchor - 1::-1] if anchor else []):
+        last = valid[anchor]
+        for i in order:
+            if jumps(last, i):
                 jumped.append(i)
-                continue
-        kept.append(i)
-        last = i
-    return kept, jumped
+            else:
+                kept.append(i)
+                last = i
+    return sorted(kept), sorted(jumped)
 
 
 def evenly(items: list[int], count: int | None) -> list[int]:
@@ -207,7 +220,10 @@ class SceneBuilder:
             if self.coherence is not None:
                 starts = self.coherence.starts(grid.depth[0], valid, res, float(grid.K[0, 0]))
                 ray_start = starts.reshape(-1).index_select(0, pix)
-            keys = scan_keys(origin, points, res, float(cfg.map.max_range), ray_start)
+            try:
+                keys = scan_keys(origin, points, res, float(cfg.map.max_range), ray_start)
+            except OutsideTreeError as error:
+                raise SemmapError(f"frame {where}: {error}") from None
             scan = time.perf_counter() - start
             for method in VOXEL_METHODS:
                 key = f"{method}_{res_key(res)}"
@@ -353,7 +369,36 @@ def scene_view(dataset, scene: str):
     return dataset.select_scenes([scene])
 
 
+NUMBERS = {"map": ("rescale", "crop", "skip", "keyframe_every", "min_depth", "max_depth", "max_range", "max_jump_m",
+                   "max_jump_deg"),
+           "task": ("inference_eval_frames", "heldout_frames", "gt_voxel", "gt_every", "match_radius", "point_voxel")}
+MAY_BE_NULL = {"task.inference_eval_frames", "task.heldout_frames", "task.threads"}
+
+
+def check_numbers(cfg: DictConfig) -> None:
+    """Refuse non-numeric values of the task's numeric keys up front, naming the key."""
+    def check(name: str, value) -> None:
+        if value is None and name in MAY_BE_NULL:
+            return
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            try:
+                float(value)
+            except (TypeError, ValueError):
+                raise ConfigError(f"{name} must be a number, got {value!r}") from None
+
+    for group, keys in NUMBERS.items():
+        for key in keys:
+            if key in cfg[group]:
+                check(f"{group}.{key}", cfg[group][key])
+    resolutions = cfg.map.resolutions
+    if not OmegaConf.is_list(resolutions) or not len(resolutions):
+        raise ConfigError(f"map.resolutions must be a list of sizes in metres, got {resolutions!r}")
+    for r in resolutions:
+        check("map.resolutions", r)
+
+
 def run(cfg: DictConfig, output_dir: Path) -> dict:
+    check_numbers(cfg)
     if cfg.task.get("threads"):
         torch.set_num_threads(int(cfg.task.threads))
     method_keys(list(cfg.map.methods), [float(r) for r in cfg.map.resolutions])  # bad names fail before loading
@@ -362,6 +407,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
 
 def build_and_evaluate(cfg: DictConfig, dataset, output_dir: Path) -> dict:
     """The body of task=maps on a ready dataset (anything with scenes, select_scenes, has_labels, frames)."""
+    check_numbers(cfg)
     cfg_map, cfg_task = cfg.map, cfg.task
     resolutions = [float(r) for r in cfg_map.resolutions]
     for r in resolutions:
