@@ -71,8 +71,17 @@ def test_candidates_start_with_the_given_parameters_and_stay_in_range():
         check_ranges({"colour": [1, 2]})
     with pytest.raises(ConfigError, match="low <= high"):
         check_ranges({"bilateral_srgb": [5, 1]})
+    for bounds in (5, None, [1, 2, 3], "ab", [1, None]):  # not a [low, high] pair of numbers
+        with pytest.raises(ConfigError) as error:
+            check_ranges({"bilateral_srgb": bounds})
+        assert str(error.value) == f"crf.search.ranges.bilateral_srgb must be [low, high] with 0 < low <= high, " \
+                                   f"got {bounds!r}"
+    with pytest.raises(ConfigError, match="crf.search.ranges must map CRF parameters to \\[low, high\\], got None"):
+        check_ranges(None)
     with pytest.raises(ConfigError, match="samples"):
         candidates(DEFAULTS, ranges, 0)
+    with pytest.raises(ConfigError, match="crf.search.samples must be a whole number >= 1, got None"):
+        candidates(DEFAULTS, ranges, None)
 
 
 @pytest.mark.slow
@@ -184,6 +193,7 @@ def test_crf_compare_task_report(checkpoint, tmp_path):
 
 @pytest.mark.parametrize("overrides, message", [
     (["task=crf_compare", "crf.iterations=7"], "crf.iterations must be a whole number in 0..5"),
+    (["task=crf_compare", "crf.iterations=null"], "crf.iterations must be a whole number in 0..5, got None"),
     (["task=crf_search", "crf.backend=nope"], "crf.nope"),
 ])
 def test_task_mistakes_are_one_line_errors(overrides, message, checkpoint, tmp_path):
@@ -197,6 +207,8 @@ def test_task_mistakes_are_one_line_errors(overrides, message, checkpoint, tmp_p
     ("crf_search", ["ckpt_path=null"], "ckpt_path must be set"),
     ("crf_compare", ["task.iterations=[0,9]"], "crf.iterations must be a whole number in 0..5"),
     ("crf_search", ["crf.search.ranges.bilateral_srgb=[9,2]"], "low <= high"),
+    ("crf_search", ["crf.search.ranges.bilateral_srgb=5"], "ranges.bilateral_srgb must be .low, high. .*got 5$"),
+    ("crf_search", ["crf.iterations=abc"], "crf.iterations must be a whole number in 0..5, got abc"),
     ("crf_search", ["crf.iterations=0"], "crf.iterations=0 leaves the output unchanged"),
     ("crf_search", ["crf.search.samples=0"], "crf.search.samples"),
     ("crf_search", ["crf.search.name=../x"], "plain file name"),

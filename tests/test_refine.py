@@ -213,14 +213,16 @@ def test_bad_inputs_are_clear_errors(make, small):
 
 
 @pytest.mark.parametrize("make", [FastDenseCRF, PyDenseCRF])
-@pytest.mark.parametrize("iterations", [-1, 6, 2.5, True])
+@pytest.mark.parametrize("iterations", [-1, 6, 2.5, True, None, "many", float("nan")])
 def test_iterations_outside_0_to_5_are_config_errors(make, iterations):
-    with pytest.raises(ConfigError, match="crf.iterations"):
+    with pytest.raises(ConfigError) as error:
         make(iterations=iterations)
+    assert str(error.value) == f"crf.iterations must be a whole number in 0..5, got {iterations}"
 
 
 @pytest.mark.parametrize("param, value", [("bilateral_srgb", 0.0), ("gaussian_sxy", -1.0),
-                                          ("bilateral_compat", -2.0), ("bilateral_sxy", float("nan"))])
+                                          ("bilateral_compat", -2.0), ("bilateral_sxy", float("nan")),
+                                          ("gaussian_sxy", None), ("bilateral_compat", "strong")])
 def test_bad_kernel_parameters_are_config_errors(param, value):
     with pytest.raises(ConfigError, match=param):
         FastDenseCRF(**{param: value})

@@ -16,23 +16,32 @@ SUM_TOLERANCE = 1e-3  # how far a pixel's probabilities may sum from 1
 
 def check_iterations(iterations) -> int:
     """crf.iterations must be a whole number in 0..5."""
-    if isinstance(iterations, bool) or not float(iterations).is_integer() or not 0 <= iterations <= MAX_ITERATIONS:
+    number = _number(iterations)
+    if isinstance(iterations, bool) or not number.is_integer() or not 0 <= number <= MAX_ITERATIONS:
         raise ConfigError(f"crf.iterations must be a whole number in 0..{MAX_ITERATIONS}, got {iterations}")
-    return int(iterations)
+    return int(number)
+
+
+def _number(value) -> float:
+    """float(value), NaN where it is no number (null, text): the checks then refuse it with its key."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
 
 
 def check_positive(name: str, value) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value <= 0:
+    number = _number(value)
+    if isinstance(value, bool) or not math.isfinite(number) or number <= 0:
         raise ConfigError(f"crf.{name} must be a positive number, got {value}")
-    return value
+    return number
 
 
 def check_weight(name: str, value) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value < 0:
+    number = _number(value)
+    if isinstance(value, bool) or not math.isfinite(number) or number < 0:
         raise ConfigError(f"crf.{name} (a Potts compatibility weight) must be a number >= 0, got {value}")
-    return value
+    return number
 
 
 class CRFParameters:
