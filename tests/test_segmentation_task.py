@@ -7,7 +7,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from semmap.errors import ConfigError, DataError
+from semmap.errors import ConfigError, DataError, SemmapError
 from semmap.models import mobilenet_rgbd, pspnet_mobilenet_v2, save_segmenter
 from semmap.tasks.search import loguniform, summarize
 from semmap.tasks.segmentation import evaluate_frames, select_split
@@ -68,6 +68,19 @@ def test_non_finite_depth_and_unlabelled_frames_are_clear_errors(net, synthetic,
         evaluate_frames(net, Frames(synthetic, [0, 1], corrupt=1), max_depth=10.0, progress=False)
     with pytest.raises(DataError, match="has no labels"):
         evaluate_frames(net, Frames(seven_scenes, [0]), max_depth=10.0, progress=False)
+
+
+def test_a_crf_input_error_names_the_frame(synthetic):
+    from semmap.refine import FastDenseCRF
+
+    nan_net = torch.nn.Conv2d(4, 21, 1)  # a network whose output is NaN everywhere
+    torch.nn.init.constant_(nan_net.weight, float("nan"))
+    frames = Frames(synthetic, [0, 1])
+    with pytest.raises(SemmapError) as error:
+        evaluate_frames(nan_net, frames, max_depth=10.0, refine=FastDenseCRF(iterations=1), progress=False)
+    source = frames.records[0].files["depth"]
+    assert str(error.value) == f"{source}: CRF input holds NaN or infinite values (first at pixel y=0, x=0); " \
+                               "the network's logits are not finite"
 
 
 def test_split_selection(synthetic):

@@ -22,7 +22,7 @@ from tqdm import tqdm
 from semmap.classes import CLASS_NAMES, NUM_CLASSES
 from semmap.data.base import RGBDDataset
 from semmap.data.transforms import normalize_rgbd
-from semmap.errors import ConfigError, DataError
+from semmap.errors import ConfigError, DataError, SemmapError
 from semmap.evaluation.overlays import segmentation_examples, to_uint8
 from semmap.evaluation.report import html_figure, html_page, html_paragraph, html_table, markdown_table, num, pct
 from semmap.evaluation.segmentation import confusion_matrix, summary_block
@@ -108,7 +108,10 @@ def evaluate_frames(net: nn.Module, dataset: RGBDDataset, *, max_depth: float, r
         if refine is not None:
             rgb8 = to_uint8(frame.rgb)
             start = time.perf_counter()
-            refined = refine(probs, rgb8)
+            try:
+                refined = refine(probs, rgb8)
+            except SemmapError as error:  # e.g. NaN network output: say which frame
+                raise SemmapError(f"{frame_source(dataset, i)}: {error}") from None
             result.ms_refine.append(1000 * (time.perf_counter() - start))
             preds["refined"] = labels_from_probs(refined)
             result.refined += confusion_matrix(preds["refined"], frame.label)
