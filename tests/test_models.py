@@ -8,7 +8,7 @@ import torch.nn.functional as F
 import torchvision
 from torch import nn
 
-from semmap.errors import DataError
+from semmap.errors import ConfigError, DataError
 from semmap.models import mobilenet_rgbd, pspnet_mobilenet_v2, pspnet_resnet50
 from semmap.models.layers import adaptive_avg_pool2d, dilate_to_output_stride
 from semmap.models.mobilenet_v1 import MobileNetV1Backbone
@@ -147,3 +147,26 @@ def test_bad_backbone_weights_are_clear_errors(tmp_path):
     torch.save(mobilenet_rgbd(width_mult=0.5).backbone.state_dict(), tmp_path / "w05.pt")
     with pytest.raises(DataError, match="w05.pt.*wrong shape"):
         mobilenet_rgbd(width_mult=1.0, backbone_weights=str(tmp_path / "w05.pt"))
+
+
+def test_bad_model_settings_are_config_errors():
+    with pytest.raises(ConfigError, match="in_channels must be 3 \\(RGB\\) or 4 \\(RGB-D\\), got 5"):
+        mobilenet_rgbd(in_channels=5)
+    with pytest.raises(ConfigError, match="num_classes must be at least 2, got 1"):
+        pspnet_mobilenet_v2(num_classes=1)
+    with pytest.raises(ConfigError, match="width_mult must be positive, got -1.0"):
+        mobilenet_rgbd(width_mult=-1)
+    with pytest.raises(ConfigError, match="width_mult must be positive, got 0"):
+        MobileNetV1Backbone(0)
+
+
+def test_checkpoint_with_arguments_the_builder_refuses_is_a_data_error(tmp_path):
+    from semmap.models import load_segmenter, save_segmenter
+
+    path = save_segmenter(mobilenet_rgbd(width_mult=0.25), tmp_path / "m.ckpt", max_depth=10.0)
+    checkpoint = torch.load(path, weights_only=True)
+    checkpoint["semmap"]["kwargs"]["width_mult"] = -1.0  # a value the builder refuses
+    torch.save(checkpoint, path)
+    with pytest.raises(DataError, match="m.ckpt: holds arguments that mobilenet_rgbd does not accept "
+                                        "\\(width_mult must be positive, got -1.0\\)"):
+        load_segmenter(path)

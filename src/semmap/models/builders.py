@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from semmap.errors import ConfigError
 from semmap.models.heads import AuxHead, ClassifierHead, PSPHead
 from semmap.models.mobilenet_v1 import MobileNetV1Backbone
 from semmap.models.mobilenet_v2 import MobileNetV2Backbone
@@ -18,9 +19,9 @@ def _spec(name: str, **kwargs) -> dict:
 
 def _check(num_classes: int, in_channels: int) -> None:
     if num_classes < 2:
-        raise ValueError(f"num_classes must be at least 2, got {num_classes}")
+        raise ConfigError(f"num_classes must be at least 2, got {num_classes}")
     if in_channels not in (3, 4):
-        raise ValueError(f"in_channels must be 3 (RGB) or 4 (RGB-D), got {in_channels}")
+        raise ConfigError(f"in_channels must be 3 (RGB) or 4 (RGB-D), got {in_channels}")
 
 
 def mobilenet_rgbd(*, width_mult: float = 1.0, in_channels: int = 4, num_classes: int = 21,

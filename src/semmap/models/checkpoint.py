@@ -8,7 +8,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from semmap.errors import DataError
+from semmap.errors import ConfigError, DataError
 from semmap.utils.io import atomic_path, require_file
 
 META_KEY = "semmap"          # where our metadata sits in a checkpoint (Lightning's or our own)
@@ -35,7 +35,7 @@ def build_from_meta(meta: dict, path: str | Path = "<checkpoint>") -> nn.Module:
         raise DataError(path, f"names an unknown model builder {builder!r}; known: {', '.join(builders.__all__)}")
     try:
         return getattr(builders, name)(**dict(meta.get("kwargs") or {}))
-    except (TypeError, ValueError) as error:
+    except (TypeError, ValueError, ConfigError) as error:
         raise DataError(path, f"holds arguments that {name} does not accept ({error})") from None
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from torch import Tensor, nn
 
+from semmap.errors import ConfigError
 from semmap.models.layers import conv_bn_relu, dilate_to_output_stride, make_divisible
 
 # (output channels, stride) of the 13 depthwise-separable layers of MobileNet v1 (Howard et al. 2017).
@@ -26,7 +27,7 @@ class MobileNetV1Backbone(nn.Module):
     def __init__(self, width_mult: float = 1.0, in_channels: int = 4, output_stride: int = 8):
         super().__init__()
         if width_mult <= 0:
-            raise ValueError(f"width_mult must be positive, got {width_mult}")
+            raise ConfigError(f"width_mult must be positive, got {width_mult}")
         channels = make_divisible(32 * width_mult)
         layers = [conv_bn_relu(in_channels, channels, 3, 2)]
         for out, stride in V1_LAYERS:
