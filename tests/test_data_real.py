@@ -133,7 +133,29 @@ def test_tum_associates_colour_depth_and_ground_truth(tum_root):
     assert frame.K[0, 0].item() == 517.3  # freiburg1 camera, from the sequence name
     assert float(frame.depth[frame.depth > 0].median()) == pytest.approx(2.42, abs=0.05)  # /5000
     assert frame.T_wc is not None and is_rigid(frame.T_wc)
-    assert abs(frame.timestamp - 1305031102.179304) < 1e-6
+    # the colour image's timestamp (depth is 4 ms later here), as ORB-SLAM2 and the TUM tools stamp frames
+    assert abs(frame.timestamp - 1305031102.175304) < 1e-6 and frame.frame_id == "1305031102.175304"
+    assert ds.records[0].files["depth"].name == "1305031102.179304.png"
+
+
+def test_tum_frames_take_the_colour_timestamp_and_its_ground_truth_pose(tum_root, tmp_path):
+    import shutil
+
+    seq = tmp_path / "rgbd_dataset_freiburg1_xyz"
+    shutil.copytree(next(tum_root.iterdir()), seq)
+    rgb = [line.split() for line in (seq / "rgb.txt").read_text().splitlines() if not line.startswith("#")]
+    depth = [line.split() for line in (seq / "depth.txt").read_text().splitlines() if not line.startswith("#")]
+    # depth 15 ms after colour; ground truth at both instants, x = k at the colour's, x = k + 0.5 at the depth's
+    (seq / "depth.txt").write_text("".join(f"{float(t) + 0.015:.6f} {d[1]}\n" for (t, _), d in zip(rgb, depth)))
+    gt = []
+    for k, (t, _) in enumerate(rgb):
+        gt += [f"{float(t):.6f} {k} 0 0 0 0 0 1", f"{float(t) + 0.015:.6f} {k + 0.5} 0 0 0 0 0 1"]
+    (seq / "groundtruth.txt").write_text("\n".join(gt) + "\n")
+    ds = TUMDataset(seq)
+    assert len(ds) == 3
+    for k, record in enumerate(ds.records):
+        assert record.timestamp == pytest.approx(float(rgb[k][0]), abs=1e-9) and record.frame_id == rgb[k][0]
+        assert record.T_wc[0, 3] == k  # the pose at the colour image's time, not the depth image's
 
 
 def test_image_size_resizes_frames_and_scales_intrinsics(seven_scenes):

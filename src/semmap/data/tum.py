@@ -1,4 +1,8 @@
-"""TUM RGB-D sequences: rgb.txt, depth.txt, groundtruth.txt; depth PNG / 5000; no labels."""
+"""TUM RGB-D sequences: rgb.txt, depth.txt, groundtruth.txt; depth PNG / 5000; no labels.
+
+A frame carries its colour image's timestamp (also its frame id), as ORB-SLAM2 and the benchmark's tools do, so a
+trajectory they write associates to the frames directly; the ground-truth pose is the one nearest to it.
+"""
 
 from __future__ import annotations
 
@@ -65,7 +69,7 @@ class TUMDataset(RGBDDataset):
         gt = read_tum(gt_path) if gt_path.is_file() else None
         pose_of = {}
         if gt is not None:
-            stamps = np.array([depth[i][0] for i, _ in pairs])
+            stamps = np.array([rgb[j][0] for _, j in pairs])  # the frame's time is its colour image's
             pose_of = dict(associate(stamps, gt.timestamps.numpy(), max_dt_gt))
         records = []
         for k, (i_depth, i_rgb) in enumerate(pairs):
@@ -77,7 +81,7 @@ class TUMDataset(RGBDDataset):
                         continue
                 else:
                     T_wc = gt.T_wc[pose_of[k]].numpy()
-            stamp = depth[i_depth][0]
+            stamp = rgb[i_rgb][0]  # as ORB-SLAM2 and the TUM tools stamp an RGB-D frame
             files = {"color": scene_dir / rgb[i_rgb][1][0], "depth": scene_dir / depth[i_depth][1][0]}
             records.append(FrameRecord(scene_dir.name, f"{stamp:.6f}", stamp, files, T_wc))
         return subsample(records, every_n)
