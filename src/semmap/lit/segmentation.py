@@ -75,7 +75,9 @@ class SegmentationModule(L.LightningModule):
         return rgbd.contiguous(memory_format=torch.channels_last) if self.hparams.channels_last else rgbd
 
     def training_step(self, batch: dict, batch_idx: int) -> Tensor:
-        outputs = self.net.forward_train(self._input(batch["rgbd"]))
+        # batches hold RGB-D; an RGB model takes the first in_channels channels, as Predictor does at evaluation
+        rgbd = batch["rgbd"][:, : int(getattr(self.net, "in_channels", batch["rgbd"].shape[1]))]
+        outputs = self.net.forward_train(self._input(rgbd))
         loss = main = self._loss(outputs["out"], batch["label"])
         if "aux" in outputs and self.hparams.aux_weight > 0:
             aux = self._loss(outputs["aux"], batch["label"])
@@ -108,7 +110,7 @@ class SegmentationModule(L.LightningModule):
             for key, values in (("acc", metrics["class_acc"]), ("iou", metrics["class_iou"])):
                 if not torch.isnan(values[i]):
                     self.log(f"{prefix}/{key}/{CLASS_NAMES[i]}", float(values[i]))
-        self.last_metrics[prefix] = {"confusion": cm, **metrics}
+        self.last_metrics[prefix] = {"confusion": cm, "global_step": int(self.global_step), **metrics}
         if self._panels and self.trainer.is_global_zero:
             writer = getattr(self.logger, "experiment", None)
             if hasattr(writer, "add_image"):
@@ -134,6 +136,10 @@ class SegmentationModule(L.LightningModule):
         if self.scheduler_factory is None:
             return optimizer
         scheduler = self.scheduler_factory(optimizer=optimizer)
+        if isinstance(scheduler, torch.optim.lr_scheduler.PolynomialLR) and scheduler.total_iters <= 0:
+            raise ConfigError(f"the poly scheduler decays over total_iters={scheduler.total_iters} steps: it needs "
+                              f"trainer.max_steps > 0 (or scheduler.total_iters > 0); for training by epochs "
+                              f"choose scheduler=constant")
         return {"optimizer": optimizer,
                 "lr_scheduler": {"scheduler": scheduler, "interval": self.hparams.scheduler_interval}}
 
