@@ -1,6 +1,7 @@
 """Training through the shipped configs: loss goes down, beats chance on held-out frames, resume, DDP, tasks."""
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -224,3 +225,82 @@ def test_cli_errors_are_one_line(tmp_path):
     cfg = compose_cfg("evaluate", ["task=export_onnx"], tmp_path / "o")
     with pytest.raises(ConfigError, match="ckpt_path must be set"):
         export_onnx.run(cfg, tmp_path / "o")
+
+
+@pytest.fixture(scope="module")
+def rgb_uneven(tmp_path_factory, synthetic):
+    """An RGB model on the RGB-D batches, 3 steps with validation every 2 steps (3 is not a multiple of 2)."""
+    out = tmp_path_factory.mktemp("rgb_uneven")
+    report = train(["data.every_n=6", "model.in_channels=3", "model.width_mult=0.25", "trainer.max_steps=3",
+                    "trainer.val_check_interval=2", "datamodule.batch_size=4", "trainer.limit_val_batches=2",
+                    "trainer.limit_test_batches=2", "module.log_images=0", "callbacks.checkpoint.save_top_k=2"], out)
+    return report, out
+
+
+def test_rgb_model_trains_on_the_first_three_channels(rgb_uneven):
+    report, out = rgb_uneven
+    assert report["model"]["in_channels"] == 3 and report["global_step"] == 3
+    assert math.isfinite(report["train_loss_first"]) and math.isfinite(report["train_loss_last"])
+    net, meta = load_segmenter(out / "checkpoints" / "last.ckpt")
+    assert meta["in_channels"] == 3 and net.backbone.features[0][0].in_channels == 3
+
+
+def test_training_step_drops_the_depth_channel_for_an_rgb_model():
+    from semmap.lit.segmentation import SegmentationModule
+
+    torch.manual_seed(0)
+    module = SegmentationModule(mobilenet_rgbd(width_mult=0.25, in_channels=3), torch.optim.Adam,
+                                class_weighting=False).eval()  # eval: batch norm of running statistics
+    g = torch.Generator().manual_seed(0)
+    rgbd, label = torch.rand(2, 4, 32, 32, generator=g), torch.randint(1, NUM_CLASSES, (2, 32, 32), generator=g)
+    loss = module.training_step({"rgbd": rgbd, "label": label}, 0)
+    other_depth = rgbd.clone()
+    other_depth[:, 3] = float("nan")  # the 4th channel must not reach the network
+    assert module.training_step({"rgbd": other_depth, "label": label}, 0) == loss
+    expected = weighted_cross_entropy(torch.nn.functional.interpolate(
+        module.net.forward_train(rgbd[:, :3])["out"], size=(32, 32), mode="bilinear"), label, torch.ones(NUM_CLASSES))
+    assert float(loss.detach()) == pytest.approx(float(expected.detach()), rel=1e-6)
+
+
+def test_the_final_step_is_validated_and_saved_when_max_steps_is_not_a_multiple(rgb_uneven):
+    report, out = rgb_uneven
+    last = torch.load(out / "checkpoints" / "last.ckpt", weights_only=True)
+    assert last["global_step"] == 3 and report["last_checkpoint"] == str(out / "checkpoints" / "last.ckpt")
+    # validated at steps 2 and 3: with save_top_k=2 both are best-* candidates, the one of step 3 included
+    assert sorted(p.name for p in (out / "checkpoints").glob("best-*.ckpt")) == ["best-step2.ckpt", "best-step3.ckpt"]
+    assert torch.load(out / "checkpoints" / "best-step3.ckpt", weights_only=True)["global_step"] == 3
+    # the report says which weights each block is of
+    assert report["val_weights"] == "last" and report["val_step"] == 3
+    assert report["test_weights"] == "best" and report["test_checkpoint"] == report["best_checkpoint"]
+    assert Path(report["best_checkpoint"]).name in {"best-step2.ckpt", "best-step3.ckpt"}
+    saved = json.loads((out / "report.json").read_text())
+    assert saved["val_weights"] == "last" and saved["test_weights"] == "best" and "val" in saved and "test" in saved
+
+
+def test_poly_scheduler_without_max_steps_is_a_config_error():
+    import functools
+
+    from semmap.lit.segmentation import SegmentationModule
+
+    net = mobilenet_rgbd(width_mult=0.25)
+    for total_iters in (-1, 0):  # trainer.max_steps=-1 when training by epochs
+        poly = functools.partial(torch.optim.lr_scheduler.PolynomialLR, total_iters=total_iters, power=0.9)
+        module = SegmentationModule(net, functools.partial(torch.optim.SGD, lr=0.1), poly)
+        with pytest.raises(ConfigError, match=f"total_iters={total_iters} steps: it needs trainer.max_steps > 0"):
+            module.configure_optimizers()
+    poly = functools.partial(torch.optim.lr_scheduler.PolynomialLR, total_iters=10, power=1.0)
+    config = SegmentationModule(net, functools.partial(torch.optim.SGD, lr=0.1), poly).configure_optimizers()
+    config["optimizer"].step()
+    config["lr_scheduler"]["scheduler"].step()
+    assert config["optimizer"].param_groups[0]["lr"] == pytest.approx(0.09)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("model.in_channels=5", "in_channels must be 3 (RGB) or 4 (RGB-D), got 5"),
+    ("model.width_mult=-1", "width_mult must be positive, got -1.0"),
+    ("num_classes=1", "num_classes must be at least 2, got 1")])
+def test_bad_model_settings_are_one_line_errors(tmp_path, override, message, synthetic):
+    result = run_cli("train.py", [*SMALL, override, f"output_dir={tmp_path / 'o'}"], timeout=300)
+    assert result.returncode == 2, result.stderr[-2000:]
+    assert result.stderr.strip().splitlines() == [f"error: {message}"]
+    assert "Traceback" not in result.stderr + result.stdout

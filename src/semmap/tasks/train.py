@@ -7,7 +7,8 @@ import math
 from pathlib import Path
 
 import torch
-from hydra.utils import instantiate
+from hydra.utils import get_class, instantiate
+from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
 
 from semmap.errors import DataError
@@ -44,7 +45,8 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     for name, callback_cfg in (cfg.get("callbacks") or {}).items():
         if callback_cfg is None:
             continue
-        is_checkpoint = str(callback_cfg.get("_target_", "")).endswith("ModelCheckpoint")
+        target = callback_cfg.get("_target_")
+        is_checkpoint = bool(target) and issubclass(get_class(str(target)), ModelCheckpoint)
         extra = {"dirpath": str(output_dir / "checkpoints")} if is_checkpoint else {}
         callbacks.append(instantiate(callback_cfg, **extra))
     logger = instantiate(cfg.logger, save_dir=str(output_dir)) if cfg.get("logger") else False
@@ -71,6 +73,13 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     for split in ("val", "test"):
         if split in module.last_metrics:
             report[split] = summary_block(module.last_metrics[split]["confusion"])
+    if "val" in module.last_metrics:  # the latest validation during fit: of the weights at that step
+        val_step = module.last_metrics["val"]["global_step"]
+        report["val_weights"] = "last" if val_step == trainer.global_step else f"step {val_step}"
+        report["val_step"] = val_step
+    if "test" in module.last_metrics:
+        report["test_weights"] = "best" if best else "last"
+        report["test_checkpoint"] = best or None
     if trainer.is_global_zero:
         write_json_atomic(output_dir / "report.json", report)
         _print_summary(report, output_dir)
@@ -91,7 +100,7 @@ def _print_summary(report: dict, output_dir: Path) -> None:
     for split in ("val", "test"):
         if split in report:
             m = report[split]
-            lines.append(f"{split}: overall acc {100 * m['overall_acc']:.1f}%  mean class acc "
+            lines.append(f"{split} ({report.get(split + '_weights', '?')} weights): overall acc {100 * m['overall_acc']:.1f}%  mean class acc "
                          f"{100 * m['mean_class_acc']:.1f}%  mIoU {100 * m['miou']:.1f}%")
     lines.append(f"best checkpoint: {report['best_checkpoint']}")
     lines.append(f"report: {output_dir / 'report.json'}   tensorboard --logdir {output_dir / 'tensorboard'}")
