@@ -159,3 +159,23 @@ def test_hparams_search_multirun_writes_the_summary(tmp_path, synthetic):
     lrs = [t["lr"] for t in summary["trials"]]
     assert lrs == [loguniform([1e-4, 1e-2], 0, t, "lr") for t in (0, 1)]
     assert (out / "search_summary.md").is_file()
+
+
+def test_compare_models_refuses_checkpoints_of_different_splits(tmp_path):
+    from semmap.tasks import compare_models
+
+    splits = {"train": ["scene0000_00"], "val": ["scene0003_00"], "test": ["scene0004_00"]}
+    a = save_segmenter(mobilenet_rgbd(width_mult=0.25), tmp_path / "a.ckpt", max_depth=10.0, splits=splits)
+    b = save_segmenter(mobilenet_rgbd(width_mult=0.25), tmp_path / "b.ckpt", max_depth=10.0,
+                       splits={**splits, "test": ["scene0002_00"]})
+    c = save_segmenter(mobilenet_rgbd(width_mult=0.25), tmp_path / "c.ckpt", max_depth=10.0, splits={"val": ["x"]})
+    out = tmp_path / "cmp"
+    out.mkdir()
+    cfg = compose_cfg("evaluate", ["task=compare_models", f"ckpt_paths=[{a},{b}]", SYNTHETIC_OVERRIDE], out)
+    message = (f"different test scenes \\({a}: \\['scene0004_00'\\]; {b}: \\['scene0002_00'\\]\\)")
+    with pytest.raises(ConfigError, match=message):
+        compare_models.run(cfg, out)
+    cfg = compose_cfg("evaluate", ["task=compare_models", f"ckpt_paths=[{a},{c}]", SYNTHETIC_OVERRIDE], out)
+    with pytest.raises(DataError, match="c.ckpt: records no test split"):
+        compare_models.run(cfg, out)
+    assert not (out / "report.json").exists()

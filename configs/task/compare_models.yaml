@@ -8,5 +8,5 @@ task:
     _target_: semmap.tasks.compare_models.run
     _partial_: true
   names: null        # a display name per checkpoint; null = architecture and width
-  split: test        # the first checkpoint's train | val | test scenes, or null = every frame
+  split: test        # the checkpoints' train | val | test scenes (all must agree), or null = every frame
   threads: null

@@ -13,7 +13,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig
 
 from semmap.classes import NUM_CLASSES
-from semmap.errors import ConfigError
+from semmap.errors import ConfigError, DataError
 from semmap.evaluation.figures import plt, save_figure
 from semmap.evaluation.report import html_figure, html_page, html_paragraph, html_table, markdown_table, num, pct
 from semmap.evaluation.segmentation import summary_block
@@ -38,6 +38,20 @@ def comparison_figure(rows: list[dict], path: Path) -> Path:
     return save_figure(fig, path)
 
 
+def check_same_split(metas: list[dict], paths: list, split: str | None) -> None:
+    """Every checkpoint must record the same scenes for `split` (the frames all models are evaluated on)."""
+    if split not in ("train", "val", "test"):
+        return  # null: every frame; anything else is refused by select_split
+    recorded = [(meta.get("splits") or {}).get(split) for meta in metas]
+    for path, scenes in zip(paths, recorded):
+        if scenes is None:
+            raise DataError(path, f"records no {split} split; use task.split=null to evaluate every frame")
+    if any(sorted(scenes) != sorted(recorded[0]) for scenes in recorded[1:]):
+        listed = "; ".join(f"{path}: {list(scenes)}" for path, scenes in zip(paths, recorded))
+        raise ConfigError(f"the checkpoints were trained with different {split} scenes ({listed}): compare models "
+                          f"of one split, or use task.split=null to evaluate all of them on every frame")
+
+
 def run(cfg: DictConfig, output_dir: Path) -> dict:
     paths = list(cfg.get("ckpt_paths") or [])
     if not paths:
@@ -46,6 +60,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     if names and len(names) != len(paths):
         raise ConfigError(f"task.names has {len(names)} entries for {len(paths)} checkpoints")
     models = [load_segmenter(p, num_classes=NUM_CLASSES) for p in paths]  # fail early on a bad file
+    check_same_split([meta for _, meta in models], paths, cfg.task.get("split"))
     dataset, scenes = select_split(instantiate(cfg.data.dataset), models[0][1], cfg.task.get("split"), paths[0])
     torch.set_num_threads(int(cfg.task.get("threads") or torch.get_num_threads()))
     rows = []
