@@ -10,6 +10,7 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
+from semmap.classes import NUM_CLASSES
 from semmap.data.transforms import normalize_rgbd
 from semmap.errors import ConfigError, DataError
 from semmap.export.onnx import compare, dynamic_dims, export_onnx, ort_session
@@ -45,7 +46,7 @@ def frame_inputs(dataset, count: int, max_depth: float) -> tuple[list[torch.Tens
 def run(cfg: DictConfig, output_dir: Path) -> dict:
     if not cfg.get("ckpt_path"):
         raise ConfigError("ckpt_path must be set: python evaluate.py task=export_onnx ckpt_path=CKPT output_dir=DIR")
-    net, meta = load_segmenter(cfg.ckpt_path)
+    net, meta = load_segmenter(cfg.ckpt_path, num_classes=NUM_CLASSES)
     predictor = Predictor(net).eval()
     h, w = (int(v) for v in cfg.task.trace_size)
     path = export_onnx(predictor, output_dir / "model.onnx", torch.zeros(1, 4, h, w), opset=int(cfg.task.opset))
