@@ -179,3 +179,19 @@ def test_compare_models_refuses_checkpoints_of_different_splits(tmp_path):
     with pytest.raises(DataError, match="c.ckpt: records no test split"):
         compare_models.run(cfg, out)
     assert not (out / "report.json").exists()
+
+
+def test_model_size_leaves_out_the_auxiliary_head():
+    from semmap.tasks.segmentation import model_size
+
+    with_aux, without = pspnet_mobilenet_v2(aux=True), pspnet_mobilenet_v2(aux=False)
+    assert sum(p.numel() for p in with_aux.parameters()) > sum(p.numel() for p in without.parameters())
+    assert model_size(with_aux) == model_size(without)
+
+
+def test_evaluating_every_frame_warns_about_training_scenes(synthetic, caplog):
+    meta = {"splits": {"train": [synthetic.scenes[0]], "test": [synthetic.scenes[-1]]}}
+    with caplog.at_level("WARNING"):
+        dataset, scenes = select_split(synthetic, meta, None, "model.ckpt")
+    assert scenes == synthetic.scenes
+    assert f"training scenes ['{synthetic.scenes[0]}'] included" in caplog.text

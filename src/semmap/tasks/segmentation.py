@@ -125,15 +125,21 @@ def evaluate_frames(net: nn.Module, dataset: RGBDDataset, *, max_depth: float, r
 
 
 def model_size(net: nn.Module) -> tuple[int, float]:
-    """(parameter count, MB of parameters and buffers in memory)."""
-    params = sum(p.numel() for p in net.parameters())
-    nbytes = sum(t.numel() * t.element_size() for t in list(net.parameters()) + list(net.buffers()))
+    """(parameter count, MB of parameters and buffers) of what inference runs: an auxiliary head is left out."""
+    tensors = {name: t for name, t in [*net.named_parameters(), *net.named_buffers()]
+               if not name.startswith("aux_head.")}
+    params = sum(t.numel() for name, t in net.named_parameters() if name in tensors)
+    nbytes = sum(t.numel() * t.element_size() for t in tensors.values())
     return params, nbytes / 2 ** 20
 
 
 def select_split(dataset: RGBDDataset, meta: dict, split: str | None, path: str) -> tuple[RGBDDataset, list[str]]:
     """The frames of the checkpoint's train/val/test scenes (split), or all frames (split null)."""
     if split is None:
+        trained_on = sorted(set((meta.get("splits") or {}).get("train", [])) & set(dataset.scenes))
+        if trained_on:
+            log.warning("task.split=null evaluates every frame, the checkpoint's training scenes %s included; "
+                        "task.split=test evaluates its test scenes only", trained_on)
         return dataset, dataset.scenes
     splits = meta.get("splits") or {}
     if split not in ("train", "val", "test"):
