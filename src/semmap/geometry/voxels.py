@@ -497,10 +497,17 @@ def scan_keys(origin: Tensor, points: Tensor, resolution: float, max_range: floa
     strides, cells = _box_strides(lo, hi)
     size = hi - lo + 1
     flat_end = ((kb - lo) * strides).sum(dim=1)
-    point_voxel = torch.full((N,), -1, dtype=torch.int64, device=device)
-    every_hit = all_inside and far is None
-    hit_idx = torch.arange(N, device=device) if every_hit else hit.nonzero().squeeze(1)
+    every_hit = all_inside and far is None  # then the hits are all the points, in order
+    hit_idx = None if every_hit else hit.nonzero().squeeze(1)
     flat_hit = flat_end if every_hit else flat_end.index_select(0, hit_idx)
+
+    def per_point(voxel_of_hit: Tensor) -> Tensor:
+        """(H,) occupied-voxel index of each hit -> (N,), -1 for the points that are not hits."""
+        if every_hit:
+            return voxel_of_hit
+        out = torch.full((N,), -1, dtype=torch.int64, device=device)
+        out[hit_idx] = voxel_of_hit
+        return out
 
     def unflatten(flat: Tensor) -> Tensor:
         keys = torch.stack([flat // strides[0], (flat // strides[1]) % size[1], flat % size[2]], dim=1) + lo
@@ -542,14 +549,12 @@ def scan_keys(origin: Tensor, points: Tensor, resolution: float, max_range: floa
             voxel_of_hit = rank.index_select(0, flat_hit)
         else:
             voxel_of_hit = torch.searchsorted(occ_flat, flat_hit)
-        if every_hit:
-            point_voxel = voxel_of_hit
-        else:
-            point_voxel[hit_idx] = voxel_of_hit
+        point_voxel = per_point(voxel_of_hit)
         occupied = unflatten(occ_flat)
     else:  # a box too large for dense masks: exact per-ray voxels, deduplicated by sorting
-        occupied, inverse = torch.unique(pack_keys(kb[hit_idx] + TREE_MAX_VAL), sorted=True, return_inverse=True)
-        point_voxel[hit_idx] = inverse
+        kb_hit = kb if every_hit else kb.index_select(0, hit_idx)
+        occupied, inverse = torch.unique(pack_keys(kb_hit + TREE_MAX_VAL), sorted=True, return_inverse=True)
+        point_voxel = per_point(inverse)
         parts = []
         every = ray_ok.nonzero().squeeze(1)
         for flat, _ in ray_voxels_flat(a, b[every], ka, kb[every], lo, strides):

@@ -65,6 +65,12 @@ class CRFParameters:
         return f"{type(self).__name__}({', '.join(self._repr_fields())})"
 
 
+def check_inputs(probs, rgb) -> tuple[Tensor, Tensor]:
+    """A CRF's checked inputs: probabilities (C,H,W) float32 and the colour image (H,W,3) uint8 of the same size."""
+    probs = check_probs(probs)
+    return probs, check_rgb(rgb, tuple(probs.shape[1:]))
+
+
 def check_probs(probs) -> Tensor:
     """Class probabilities (C,H,W), each pixel summing to one -> float32 tensor; SemmapError otherwise."""
     probs = torch.as_tensor(probs)

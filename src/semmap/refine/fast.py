@@ -8,7 +8,7 @@ import torch
 from torch import Tensor
 
 from semmap.errors import ConfigError
-from semmap.refine.checks import CRFParameters, check_probs, check_rgb
+from semmap.refine.checks import CRFParameters, check_inputs
 from semmap.refine.kernels import DenseKernel, Messages, bilateral_features, dense_kernel, spatial_features
 
 UNARY_CLIP = 1e-5  # probabilities are clipped here before -log, as pydensecrf.utils.unary_from_softmax
@@ -95,9 +95,8 @@ class FastDenseCRF(CRFParameters):
             torch.set_num_threads(saved)
 
     def _refine(self, probs: Tensor, rgb) -> Tensor:
-        probs = check_probs(probs)
+        probs, rgb = check_inputs(probs, rgb)
         C, H, W = probs.shape
-        rgb = check_rgb(rgb, (H, W))
         if self.iterations == 0:
             return probs
         kernels = []

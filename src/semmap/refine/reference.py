@@ -8,7 +8,7 @@ import torch
 from pydensecrf.utils import unary_from_softmax
 from torch import Tensor
 
-from semmap.refine.checks import CRFParameters, check_probs, check_rgb
+from semmap.refine.checks import CRFParameters, check_inputs
 from semmap.refine.fast import UNARY_CLIP
 
 
@@ -21,9 +21,8 @@ class PyDenseCRF(CRFParameters):
     """
 
     def __call__(self, probs: Tensor, rgb) -> Tensor:
-        probs = check_probs(probs)
+        probs, rgb = check_inputs(probs, rgb)
         C, H, W = probs.shape
-        rgb = check_rgb(rgb, (H, W))
         if self.iterations == 0:
             return probs
         crf = dcrf.DenseCRF2D(W, H, C)
