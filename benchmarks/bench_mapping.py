@@ -22,10 +22,11 @@ import numpy as np
 import torch
 
 from semmap.data.frames import FramesDataset
-from semmap.geometry.projection import transform_points, unproject_depth
-from semmap.geometry.voxels import CoherentRays, pack_keys, scan_keys
+from semmap.geometry.coherent_rays import CoherentRays
+from semmap.geometry.projection import transform_points, unproject_depth, unproject_pixels
+from semmap.geometry.voxel_keys import pack_keys
 from semmap.mapping.export import octomap_leaves
-from semmap.mapping.frames import depth_validity, unproject_pixels
+from semmap.mapping.frames import depth_validity
 from semmap.mapping.fusion import BayesFusion
 from semmap.mapping.occupancy import OccupancyModel
 from semmap.mapping.octree import prune
@@ -114,15 +115,15 @@ def bench_integration(scans, resolution: float) -> dict:
             tree.insertPointCloud(pts64, org64)
             seconds["octomap"] += time.perf_counter() - start
             start = time.perf_counter()
-            exact.integrate(origin, points)
+            exact.insert_scan(origin, points)
             seconds["exact"] += time.perf_counter() - start
             f = s["frame"]
             start = time.perf_counter()
-            coherent.integrate(origin, points, ray_start=rays.starts(f.depth[0], s["valid"], resolution,
+            coherent.insert_scan(origin, points, ray_start=rays.starts(f.depth[0], s["valid"], resolution,
                                                                      float(f.K[0, 0]))[s["valid"]])
             seconds["coherent"] += time.perf_counter() - start
             start = time.perf_counter()
-            semantic.integrate(origin, points, p, c, ray_start=rays.starts(f.depth[0], s["valid"], resolution,
+            semantic.insert_scan(origin, points, p, c, ray_start=rays.starts(f.depth[0], s["valid"], resolution,
                                                                            float(f.K[0, 0]))[s["valid"]])
             seconds["coherent_semantic"] += time.perf_counter() - start
         best = {k: min(v, seconds[k]) for k, v in best.items()}

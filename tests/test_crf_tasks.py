@@ -298,3 +298,24 @@ def test_segmentation_task_crf_options(checkpoint, tmp_path):
                       overrides=["task=crf_table", f"reports=[{tmp_path / 'c' / 'report.json'}]"])
     with pytest.raises(DataError, match="no pre_crf"):
         crf_table.run(cfg, tmp_path / "t2")
+
+
+@pytest.mark.parametrize("task", ["crf_search", "crf_compare"])
+def test_crf_tasks_take_the_checkpoints_split(task, tmp_path):
+    import importlib
+
+    from omegaconf import OmegaConf
+
+    from semmap.errors import DataError
+    from semmap.models.builders import mobilenet_rgbd
+    from semmap.models.checkpoint import save_segmenter
+
+    ckpt = save_segmenter(mobilenet_rgbd(width_mult=0.25), tmp_path / "val_only.ckpt", max_depth=10.0,
+                          splits={"val": ["scene0003_00"]})
+    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+        cfg = compose(config_name="evaluate", overrides=[f"task={task}", f"ckpt_path={ckpt}", "task.split=test",
+                                                         SYNTHETIC_OVERRIDE, f"output_dir={tmp_path}"])
+    OmegaConf.resolve(cfg)
+    with pytest.raises(DataError) as error:
+        importlib.import_module(f"semmap.tasks.{task}").run(cfg, tmp_path)
+    assert str(error.value) == f"{ckpt}: records no test split; use task.split=null to use every frame"

@@ -1,5 +1,5 @@
 """Map building blocks with known answers: occupancy, label fusion, product of experts, multi-view statistics,
-rendering, unprojection, prediction grid, label sources, teleport detection, atomic exports."""
+rendering, unprojection, prediction grid, teleport detection, atomic exports."""
 
 from __future__ import annotations
 
@@ -12,21 +12,23 @@ import torch
 from scipy.stats import entropy
 
 from semmap.errors import ConfigError, DataError
-from semmap.evaluation.maps import Score2D, multiview_statistics, observation_pairs, point_truth, voxel_majority
-from semmap.geometry.projection import project_points, transform_points
+from semmap.evaluation.maps import Score2D, voxel_majority
+from semmap.mapping.multi_view_stats import multiview_statistics, observation_pairs, point_truth
+from semmap.geometry.projection import project_points, transform_points, unproject_pixels
 from semmap.geometry.se3 import look_at
 from semmap.mapping.export import load_npz, read_ply, save_npz, write_ply
-from semmap.mapping.frames import depth_validity, grid_to_frame_pixels, prediction_grid, unproject_pixels
+from semmap.mapping.frames import depth_validity, grid_to_frame_pixels, prediction_grid
 from semmap.mapping.fusion import BayesFusion, MaxFusion
-from semmap.mapping.labels import FileLabels, GroundTruthLabels, NoisyGroundTruthLabels
 from semmap.mapping.multi_view import MultiViewMap
 from semmap.mapping.occupancy import OccupancyModel, logodds
-from semmap.mapping.probabilities import (ProbabilityError, check_probabilities, kl_divergence, majority_vote,
-                                          product_of_experts, segment_mean)
-from semmap.mapping.render import render_index, render_labels
+from semmap.mapping.probabilities import majority_vote, product_of_experts, segment_mean
+from semmap.mapping.protocol import MapElements, render_elements
+from semmap.mapping.render import render_index
 from semmap.mapping.voxel_map import VoxelMap
-from semmap.tasks.maps import drop_teleports, method_keys
+from semmap.pipeline import drop_teleports
+from semmap.tasks.map_config import map_configs
 from semmap.types import Intrinsics, RGBDFrame
+from semmap.utils.probabilities import ProbabilityError, check_probabilities, kl_divergence
 
 
 # -- occupancy -----------------------------------------------------------------------------------------------------
@@ -175,15 +177,20 @@ def test_render_points_and_voxels_with_a_z_buffer():
     # two points on the same ray: the nearer one wins; a third elsewhere
     centres = torch.tensor([[0.0, 0.0, 2.0], [0.0, 0.0, 1.0], [0.5, 0.2, 2.0]])
     labels = torch.tensor([3, 5, 7])
-    image = render_labels(centres, labels, K, T_wc, 80, 100)
+    probs = torch.nn.functional.one_hot(labels, 21).float()
+    drawn = render_elements(MapElements(centres, labels, torch.ones(3), torch.zeros(3, 3), probs=probs), K, T_wc, 80, 100)
+    image = drawn.labels
     assert image[40, 50] == 5 and image[50, 75] == 7 and int((image > 0).sum()) == 2
+    assert drawn.probs.shape == (21, 80, 100) and float(drawn.probs[5, 40, 50]) == 1.0
+    assert float(drawn.probs[:, 0, 0].sum()) == 0.0 and float(drawn.depth[40, 50]) == pytest.approx(1.0, abs=1e-4)
     # a voxel of side 0.1 m at 2 m covers about 0.1 * 100 / 1.95 = 5 pixels on a side
     index, depth = render_index(torch.tensor([[0.0, 0.0, 2.0]]), K, T_wc, 80, 100, half_size=0.05)
     rows, cols = (index == 0).nonzero(as_tuple=True)
     assert 4 <= int(cols.max() - cols.min() + 1) <= 6 and 4 <= int(rows.max() - rows.min() + 1) <= 6
     assert float(depth[40, 50]) == pytest.approx(2.0, abs=1e-4)
     # behind the camera: nothing
-    assert int((render_labels(torch.tensor([[0.0, 0.0, -1.0]]), torch.tensor([2]), K, T_wc, 80, 100) > 0).sum()) == 0
+    behind = MapElements(torch.tensor([[0.0, 0.0, -1.0]]), torch.tensor([2]), torch.ones(1), torch.zeros(1, 3))
+    assert int((render_elements(behind, K, T_wc, 80, 100).labels > 0).sum()) == 0
 
 
 def make_frame(h=48, w=64, label=True) -> RGBDFrame:
@@ -207,45 +214,6 @@ def test_prediction_grid_keeps_the_geometry():
         prediction_grid(frame, crop=1.5)
 
 
-# -- label sources ---------------------------------------------------------------------------------------------------
-def test_ground_truth_and_noisy_labels():
-    frame = make_frame(120, 160)
-    probs, labelled = GroundTruthLabels()(frame)
-    assert torch.equal(probs.argmax(0)[labelled], frame.label[labelled]) and torch.equal(labelled, frame.label > 0)
-    sp, _ = NoisyGroundTruthLabels("salt_pepper", 0.3, seed=4)(frame)
-    changed = (sp.argmax(0) != frame.label)[labelled].float().mean()
-    assert 0.25 < float(changed) < 0.31  # 0.3 of the pixels, 1 in 20 of them redrawn to the same class
-    again, _ = NoisyGroundTruthLabels("salt_pepper", 0.3, seed=4)(frame)
-    assert torch.equal(sp, again)
-    gauss, _ = NoisyGroundTruthLabels("gaussian", 0.3, seed=4)(frame)
-    check_probabilities(gauss[:, labelled], dim=0)
-    assert float((gauss.argmax(0) != frame.label)[labelled].float().mean()) > 0.05
-    with pytest.raises(ConfigError):
-        NoisyGroundTruthLabels("speckle", 0.1)
-    with pytest.raises(ConfigError, match="needs ground-truth labels"):
-        GroundTruthLabels()(make_frame(label=False))
-
-
-def test_file_labels_read_and_refuse(tmp_path):
-    frame = make_frame()
-    (tmp_path / "s").mkdir()
-    probs = torch.softmax(torch.randn(21, 48, 64), 0)
-    np.save(tmp_path / "s" / "7.npy", probs.numpy())
-    source = FileLabels(tmp_path)
-    got, labelled = source(frame)
-    assert torch.allclose(got, probs) and bool(labelled.all())
-    np.save(tmp_path / "s" / "7.npy", (probs * 1.5).numpy())
-    with pytest.raises(DataError, match=r"7\.npy.*sum to one"):
-        source(frame)
-    np.save(tmp_path / "s" / "7.npy", probs[:, :40].numpy())
-    with pytest.raises(DataError, match="expected \\(21, 48, 64\\)"):
-        source(frame)
-    with pytest.raises(DataError, match="no prediction file"):
-        source(frame.with_(frame_id="8"))
-    with pytest.raises(ConfigError):
-        FileLabels(None).check()
-
-
 # -- the task's frame choices ---------------------------------------------------------------------------------------
 def test_teleports_and_missing_poses():
     poses = [torch.eye(4, dtype=torch.float64) for _ in range(6)]
@@ -266,10 +234,25 @@ def test_teleports_and_missing_poses():
     turned[2][:3, :3] = torch.tensor([[1.0, 0, 0], [0, -1, 0], [0, 0, -1]], dtype=torch.float64)  # 180 degrees
     assert drop_teleports(turned, 0.5, 30) == ([0, 1, 3, 4], [2])
     assert drop_teleports([None, None], 0.5, 30) == ([], [])
-    assert method_keys(["single_view", "bayes", "max"], [0.02, 0.04]) == \
-        ["single_view", "bayes_0.02", "bayes_0.04", "max_0.02", "max_0.04"]
-    with pytest.raises(ConfigError):
-        method_keys(["tsdf"], [0.02])
+
+
+
+def test_map_keys_come_from_the_config():
+    from omegaconf import OmegaConf
+
+    builders = {"single_view": {"_target_": "a.B"}, "bayes": {"_target_": "a.V", "resolution": None},
+                "max": {"_target_": "a.V", "resolution": None}}
+    cfg = OmegaConf.create({"methods": ["single_view", "bayes", "max"], "resolutions": [0.02, 0.04],
+                            "builders": builders, "extra": {"mine": {"_target_": "pkg.Mine"}}})
+    configs = map_configs(cfg)
+    assert list(configs) == ["single_view", "bayes_0.02", "bayes_0.04", "max_0.02", "max_0.04", "mine"]
+    assert configs["max_0.04"].resolution == 0.04 and configs["mine"]._target_ == "pkg.Mine"
+    with pytest.raises(ConfigError, match="unknown method 'tsdf'"):
+        map_configs(OmegaConf.merge(cfg, {"methods": ["tsdf"]}))
+    empty = OmegaConf.merge(cfg, {"methods": []})
+    empty.extra = {}
+    with pytest.raises(ConfigError, match="nothing to build"):
+        map_configs(empty)
 
 
 def test_score_2d_and_voxel_majority():
@@ -288,7 +271,7 @@ def small_map() -> VoxelMap:
     vm = VoxelMap(0.1, BayesFusion())
     gen = torch.Generator().manual_seed(2)
     pts = torch.randn(400, 3, generator=gen) * 0.3 + torch.tensor([0.0, 0.0, 1.5])
-    vm.integrate(torch.zeros(3), pts, torch.softmax(torch.randn(400, 21, generator=gen), 1),
+    vm.insert_scan(torch.zeros(3), pts, torch.softmax(torch.randn(400, 21, generator=gen), 1),
                  torch.rand(400, 3, generator=gen))
     return vm
 
@@ -301,9 +284,9 @@ def test_npz_and_ply_round_trip(tmp_path):
     assert torch.equal(vm.sem_state["log_probs"], back.sem_state["log_probs"])
     assert torch.equal(back.table.lookup(vm.table.codes), torch.arange(len(vm)))
     e = vm.elements()
-    ply = read_ply(write_ply(tmp_path / "m.ply", e["centres"], e["label"], e["colour"], e["confidence"]))
-    assert np.allclose(ply["x"], e["centres"][:, 0].numpy(), atol=1e-6)
-    assert (ply["label"] == e["label"].numpy()).all()
+    ply = read_ply(write_ply(tmp_path / "m.ply", e.positions, e.labels, e.colours, e.confidence))
+    assert np.allclose(ply["x"], e.positions[:, 0].numpy(), atol=1e-6)
+    assert (ply["label"] == e.labels.numpy()).all()
     with pytest.raises(DataError):
         load_npz(tmp_path / "absent.npz")
     truncated = tmp_path / "truncated.npz"
@@ -325,9 +308,11 @@ def test_interrupted_write_leaves_no_file(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_half_size_and_elements_agree():
+def test_element_size_and_elements_agree():
     vm = small_map()
-    assert vm.half_size == pytest.approx(0.05)
     e = vm.elements()
-    assert e["centres"].shape[0] == e["label"].shape[0] == int(vm.semantic_occupied()[0].numel())
-    assert math.isclose(float(e["centres"][:, 2].mean()), 1.5, abs_tol=0.2)
+    assert e.size == pytest.approx(0.1)
+    assert len(e) == e.labels.shape[0] == e.probs.shape[0] == int(vm.semantic_occupied()[0].numel())
+    assert torch.allclose(e.probs.sum(dim=1), torch.ones(len(e)), atol=1e-5)
+    assert torch.equal(e.labels, e.probs[:, 1:].argmax(dim=1) + 1)
+    assert math.isclose(float(e.positions[:, 2].mean()), 1.5, abs_tol=0.2)

@@ -8,9 +8,11 @@ import pyoctomap
 import pytest
 import torch
 
-from semmap.geometry.voxels import CoherentRays, unpack_keys
+from semmap.geometry.coherent_rays import CoherentRays
+from semmap.geometry.projection import unproject_pixels
+from semmap.geometry.voxel_keys import unpack_keys
 from semmap.mapping.export import octomap_leaves, read_bt, write_bt
-from semmap.mapping.frames import depth_validity, unproject_pixels
+from semmap.mapping.frames import depth_validity
 from semmap.mapping.fusion import BayesFusion
 from semmap.mapping.octree import prune
 from semmap.mapping.voxel_map import VoxelMap
@@ -43,9 +45,9 @@ def built(seven_scenes):
     rays = CoherentRays()
     for f, valid, points in scans(seven_scenes):
         origin = f.T_wc[:3, 3]
-        exact.integrate(origin, points)
+        exact.insert_scan(origin, points)
         starts = rays.starts(f.depth[0], valid, RES, float(f.K[0, 0]))[valid]
-        coherent.integrate(origin, points, ray_start=starts)
+        coherent.insert_scan(origin, points, ray_start=starts)
         tree.insertPointCloud(points.double().numpy(), origin.double().numpy())
     keys, occupied = octomap_leaves(tree)
     return exact, coherent, tree, keys, occupied
@@ -121,7 +123,7 @@ def test_keys_of_real_points_match_octomap(seven_scenes):
     f, valid, points = next(scans(seven_scenes))
     tree = octomap_tree(RES)
     sample = points[:: 997]
-    from semmap.geometry.voxels import coords_to_keys
+    from semmap.geometry.voxel_keys import coords_to_keys
 
     ours = coords_to_keys(sample, RES)
     theirs = [tuple(tree.coordToKey(p.double().numpy())) for p in sample]

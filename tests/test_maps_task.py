@@ -141,6 +141,24 @@ def test_cli_report_with_orb_poses_and_multi_view(tmp_path):
 
 
 @pytest.mark.slow
+def test_a_users_map_joins_by_config_alone(scene, tmp_path):
+    """A map class written in a test (test_map_protocol.MajorityMap: no elements, it renders its most frequent
+    class everywhere) is built by +map.extra, scored through render, exported, and reported like the others."""
+    report = build(scene, tmp_path, "labels=gt", "poses=gt", "map.methods=[single_view]", "map.keyframe_every=10",
+                   "+map.extra.mine._target_=test_map_protocol.MajorityMap", "task.inference_eval_frames=3",
+                   "task.heldout_frames=3", "task.gt_every=8")
+    mine, single = report["methods"]["mine"], report["methods"]["single_view"]
+    assert set(single) - set(mine) == {"points"}  # every key but the single-view map's own point count
+    assert mine["coverage"] == 1.0 and mine["heldout"]["coverage"] == 1.0  # it draws every pixel
+    assert 0.05 < mine["overall_acc"] < 0.9 < single["overall_acc"]
+    assert mine["elements"] == 0 and mine["completeness_3d"] == 0.0 and mine["bytes"] == 21 * 8
+    assert (tmp_path / "maps" / "mine.txt").read_text().split()[0] == "0"
+    assert report["per_scene"][SCENE]["methods"]["mine"]["files"] == ["mine.txt"]
+    assert mine["bytes_disk"] == (tmp_path / "maps" / "mine.txt").stat().st_size
+    assert "mine" in (tmp_path / "report.md").read_text()
+
+
+@pytest.mark.slow
 def test_frames_without_pose_and_teleports_are_skipped_and_counted(scene, tmp_path):
     from semmap.formats.trajectory import write_tum
     from semmap.types import Trajectory

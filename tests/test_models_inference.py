@@ -9,8 +9,10 @@ import torch.nn.functional as F
 
 from semmap.data.transforms import normalize_rgbd
 from semmap.errors import ConfigError, DataError
-from semmap.models import load_segmenter, mobilenet_rgbd, predict_labels, predict_logits, pspnet_mobilenet_v2, save_segmenter
-from semmap.models.inference import UNLABELLED_LOGIT
+from semmap.models import (load_segmenter, mobilenet_rgbd, predict_labels, predict_logits, pspnet_mobilenet_v2,
+                           pspnet_resnet50, save_segmenter)
+from semmap.models.inference import (UNLABELLED_LOGIT, feature_channels, final_classifier,
+                                     predict_logits_and_features)
 
 
 @pytest.fixture(scope="module")
@@ -33,6 +35,40 @@ def test_predict_logits_upsamples_bilinearly_and_never_predicts_class_0(net):
     labels = logits.argmax(dim=1)
     assert labels.min() >= 1
     assert torch.equal(labels, predict_labels(net, rgbd))
+
+
+def backbone_out(model, rgbd):
+    return model.backbone(rgbd)["out"]
+
+
+def psp_bottleneck(model, rgbd):
+    return model.head.bottleneck(model.head.ppm(backbone_out(model, rgbd)))
+
+
+@pytest.mark.parametrize("build, channels, penultimate", [
+    (lambda: mobilenet_rgbd(width_mult=0.5), 512, backbone_out),  # make_divisible(1024 w) channels
+    (lambda: pspnet_mobilenet_v2(head_channels=96), 96, psp_bottleneck),  # the 3x3 conv after pyramid pooling
+    (lambda: pspnet_resnet50(aux=False, head_channels=64), 64, psp_bottleneck),
+], ids=["mobilenet_rgbd", "pspnet_mobilenet_v2", "pspnet_resnet50"])
+def test_features_are_the_classifiers_input_at_the_input_size(build, channels, penultimate):
+    torch.manual_seed(0)
+    model = build().eval()
+    rgbd = torch.rand(1, 4, 45, 62) * 2 - 1
+    logits, features = predict_logits_and_features(model, rgbd)
+    assert feature_channels(model) == channels
+    assert features.shape == (1, channels, 45, 62) and features.dtype == torch.float32
+    assert torch.equal(logits, predict_logits(model, rgbd))
+    with torch.no_grad():  # the penultimate layer at 1/8, by hand: the final 1x1 classifier turns it into the logits
+        coarse = penultimate(model, rgbd)
+        assert torch.allclose(final_classifier(model)(coarse), model(rgbd))
+    expected = F.interpolate(coarse, size=(45, 62), mode="bilinear", align_corners=False)
+    assert torch.allclose(features, expected, atol=1e-6)
+    assert not any(m._forward_pre_hooks for m in model.modules())  # the capture leaves no hook behind
+
+
+def test_features_need_a_classifier_head():
+    with pytest.raises(ConfigError, match="no ClassifierHead"):
+        predict_logits_and_features(torch.nn.Conv2d(4, 21, 1), torch.zeros(1, 4, 16, 16))
 
 
 def test_real_frame_through_predict_logits(net, seven_scenes):

@@ -94,6 +94,30 @@ def test_split_selection(synthetic):
         select_split(synthetic, {"splits": {"test": ["elsewhere"]}}, "test", "m.ckpt")
 
 
+def test_split_scenes_is_one_choice_for_every_task(synthetic):
+    from semmap.tasks.splits import split_dataset, split_scenes
+
+    meta = {"splits": {"train": ["scene0000_00"], "val": [], "test": ["scene0004_00", "scene0002_00"]}}
+    assert split_scenes("test", meta, synthetic, checkpoint="m.ckpt") == ["scene0004_00", "scene0002_00"]
+    assert split_scenes(None, meta, synthetic) == synthetic.scenes and split_scenes(None, None, synthetic) == synthetic.scenes
+    view, scenes = split_dataset("test", meta, synthetic, checkpoint="m.ckpt")
+    assert [r.scene for r in view.records[::60]] == scenes == ["scene0004_00", "scene0002_00"]
+    assert split_dataset(None, meta, synthetic)[0] is synthetic
+    with pytest.raises(ConfigError, match="task.split must be train, val, test or null, got 'dev'"):
+        split_scenes("dev", meta, synthetic, checkpoint="m.ckpt")
+    for empty in ({}, {"splits": {}}, meta):  # not recorded, or recorded empty: the checkpoint is named
+        with pytest.raises(DataError) as error:
+            split_scenes("val", empty, synthetic, checkpoint="m.ckpt")
+        assert str(error.value) == "m.ckpt: records no val split; use task.split=null to use every frame"
+    with pytest.raises(ConfigError, match="needs labels=segmenter with a checkpoint that records its splits"):
+        split_scenes("val", None, synthetic)  # no checkpoint at all (labels=gt)
+    with pytest.raises(ConfigError) as error:
+        split_scenes("test", {"splits": {"test": ["elsewhere"]}}, synthetic, checkpoint="m.ckpt",
+                     null_hint="evaluate every frame")
+    assert str(error.value) == (f"the checkpoint's test scenes ['elsewhere'] are not in this dataset (scenes: "
+                                f"{synthetic.scenes}); use task.split=null to evaluate every frame")
+
+
 def test_compare_models_writes_the_papers_table(tmp_path, synthetic):
     from semmap.tasks import compare_models
 

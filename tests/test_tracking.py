@@ -210,13 +210,13 @@ def test_unrelated_frames_are_lost_then_a_new_segment_starts(seven_frames, synth
 
 
 def test_stream_gives_poses_frame_by_frame_and_the_map_so_far(seven_frames, seven_track):
-    tracker = OrbTracker()
-    streamed = list(tracker.stream(seven_frames[:12]))
+    session = OrbTracker().open()
+    streamed = list(session.steps(seven_frames[:12]))
     assert [i for i, _ in streamed] == list(range(12))
     for i, T_wc in streamed:
-        assert torch.allclose(T_wc, seven_track.T_wc[i], atol=1e-9)
-    assert tracker.keyframes == [k for k in seven_track.keyframes if k < 12]
-    assert len(tracker.map_points()) > 0
+        assert torch.equal(T_wc, seven_track.T_wc[i])
+    assert session.keyframes == [k for k in seven_track.keyframes if k < 12]
+    assert len(session.map_points()) > 0
 
 
 def test_a_kidnapped_camera_is_relocalised_against_the_keyframes(synthetic_frames):

@@ -8,8 +8,12 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from semmap.geometry.voxels import (TREE_MAX_VAL, VoxelHashTable, box_min, coords_to_keys, first_valid_of_blocks,
-                                    keys_to_coords, pack_keys, ray_keys_reference, scan_keys, unpack_keys)
+from semmap.geometry.coherent_rays import box_min, first_valid_of_blocks
+from semmap.geometry.scan import scan_keys
+from semmap.geometry.voxel_keys import TREE_MAX_VAL, coords_to_keys, keys_to_coords, pack_keys, unpack_keys
+from semmap.mapping.voxel_table import VoxelHashTable
+
+from ray_reference import ray_keys_reference
 
 
 def octomap_key(tree, point) -> tuple[int, int, int]:
@@ -195,13 +199,13 @@ def test_coherent_casting_traverses_one_ray_per_voxel_pair():
 
 
 def test_large_boxes_find_point_voxels_by_binary_search(monkeypatch):
-    import semmap.geometry.voxels as voxels
+    import semmap.geometry.scan as scan
 
     gen = torch.Generator().manual_seed(13)
     origin = torch.tensor([0.0, 0.1, 0.0])
     points = torch.randn(800, 3, generator=gen) * 0.5 + torch.tensor([0.0, 0.0, 1.5])
     table = scan_keys(origin, points, 0.04)
-    monkeypatch.setattr(voxels, "RANK_TABLE_CELLS", 0)
+    monkeypatch.setattr(scan, "RANK_TABLE_CELLS", 0)
     search = scan_keys(origin, points, 0.04)
     assert torch.equal(table.point_voxel, search.point_voxel) and torch.equal(table.free, search.free)
     assert torch.equal(search.occupied[search.point_voxel], pack_keys(coords_to_keys(points, 0.04)))

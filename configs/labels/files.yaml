@@ -3,5 +3,5 @@
 name: files
 path: null
 source:
-  _target_: semmap.mapping.labels.FileLabels
+  _target_: semmap.labels.files.FileLabels
   path: ${labels.path}

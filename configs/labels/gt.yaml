@@ -1,4 +1,4 @@
 # labels=gt: the ground truth as one-hot probabilities (an oracle that isolates the map builder)
 name: gt
 source:
-  _target_: semmap.mapping.labels.GroundTruthLabels
+  _target_: semmap.labels.ground_truth.GroundTruthLabels

@@ -6,7 +6,7 @@ noise: gaussian
 level: 0.1
 seed: ${seed}
 source:
-  _target_: semmap.mapping.labels.NoisyGroundTruthLabels
+  _target_: semmap.labels.ground_truth.NoisyGroundTruthLabels
   noise: ${labels.noise}
   level: ${labels.level}
   seed: ${labels.seed}

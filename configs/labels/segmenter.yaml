@@ -1,9 +1,12 @@
 # labels=segmenter ckpt_path=CKPT crf.iterations=I: the trained network (its width w is the checkpoint's),
-# softmax probabilities at the prediction grid, refined by the dense CRF (crf.backend) when I > 0
+# softmax probabilities at the prediction grid, refined by the dense CRF (crf.backend) when I > 0;
+# labels.features=true also returns the network's penultimate-layer features (the neural mapper reads them)
 name: segmenter
+features: false
 source:
-  _target_: semmap.tasks.map_labels.SegmenterLabels
+  _target_: semmap.labels.segmenter.SegmenterLabels
   ckpt_path: ${oc.select:ckpt_path,null}   # the top-level ckpt_path (task=maps declares it)
   refine: ${crf.refiner}
   iterations: ${crf.iterations}
   device: ${device}
+  features: ${labels.features}

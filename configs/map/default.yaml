@@ -23,12 +23,15 @@ occupancy:
 # skipping the stretches of rays that neighbouring rays of the frame cross (CoherentRays; benchmarks/
 # bench_mapping.py measures its agreement with OctoMap).
 coherence:
-  _target_: semmap.geometry.voxels.CoherentRays
+  _target_: semmap.geometry.coherent_rays.CoherentRays
   strides: [8, 4, 2]
   window: 1.5
   margin: 1.0
   flat_skip: 4.0
   finest_tail: 1.0
+# The maps map.methods can name. A builder with a `resolution` key is built at every size of map.resolutions
+# (report keys bayes_0.02, max_0.04, ...); the others once, under their name. Every map follows the map protocol
+# (semmap/mapping/protocol.py): integrate(observation), render(K, T_wc, H, W), elements(), nbytes(), export().
 builders:
   single_view:
     _target_: semmap.mapping.single_view.SingleViewMap
@@ -38,17 +41,25 @@ builders:
     floor: 1.0e-6
   bayes:
     _target_: semmap.mapping.voxel_map.VoxelMap
-    _partial_: true          # the task passes each resolution
+    resolution: ${map.resolutions[0]}  # built at each of map.resolutions (this key marks it so)
     fusion:
       _target_: semmap.mapping.fusion.BayesFusion
       floor: 1.0e-4
     occupancy: ${map.occupancy}
     max_range: ${map.max_range}
+    coherence: ${map.coherence}
+    write_octomap: true      # export writes the occupancy as OctoMap .bt too
+    device: ${device}
   max:
     _target_: semmap.mapping.voxel_map.VoxelMap
-    _partial_: true
+    resolution: ${map.resolutions[0]}
     fusion:
       _target_: semmap.mapping.fusion.MaxFusion
       decay: 0.9
     occupancy: ${map.occupancy}
     max_range: ${map.max_range}
+    coherence: ${map.coherence}
+    write_octomap: false     # the same occupancy as bayes: written once
+    device: ${device}
+# A user's own maps, by config alone: +map.extra.mine._target_=pkg.module.MyMap (reported under "mine").
+extra: {}

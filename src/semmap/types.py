@@ -104,3 +104,17 @@ class Trajectory:
 
     def subset(self, index) -> "Trajectory":
         return Trajectory(self.timestamps[index], self.T_wc[index])
+
+
+@dataclass
+class LabelPrediction:
+    """What a label source gives for one frame on its prediction grid.
+
+    probs (C,H,W) float32 class probabilities (summing to one over classes where labelled); labelled (H,W) bool:
+    pixels that carry a prediction; features (F,H,W) float32 or None: the network's penultimate-layer features
+    at the same grid (segmenter sources only).
+    """
+
+    probs: Tensor
+    labelled: Tensor
+    features: Tensor | None = None

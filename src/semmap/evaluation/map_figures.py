@@ -54,11 +54,10 @@ def top_view(centres: torch.Tensor, labels: torch.Tensor, up: torch.Tensor, ceil
     return image.reshape(H, W, 3)
 
 
-def scene_figures(maps: dict, frames, track, eval_indices: list[int], output_dir: Path, scene: str | None,
-                  render_labels) -> dict:
+def scene_figures(maps: dict, frames, track, eval_indices: list[int], output_dir: Path, scene: str | None) -> dict:
     """maps_top.png (each map from above) and maps_view.png (each map rendered into one evaluation frame).
 
-    render_labels(centres, labels, K, T_wc, H, W, half_size) -> (H,W) labels draws a map into a camera.
+    maps: report key -> a map of the map protocol (elements() and render()).
     """
     suffix = f"_{scene}" if scene else ""
     poses = [T for T in track.T_wc if T is not None]
@@ -66,7 +65,7 @@ def scene_figures(maps: dict, frames, track, eval_indices: list[int], output_dir
     elements = {k: m.elements() for k, m in maps.items()}
     cam = torch.stack([T[:3, 3].to(torch.float64) for T in poses])
     ceiling = float((cam @ up).max()) + 0.1
-    everything = torch.cat([e["centres"].to(torch.float64) for e in elements.values() if e["centres"].numel()]
+    everything = torch.cat([e.positions.to(torch.float64) for e in elements.values() if len(e)]
                            or [cam])
     e1 = torch.linalg.cross(up, torch.tensor([1.0, 0, 0], dtype=torch.float64))
     if e1.norm() < 0.1:
@@ -82,10 +81,10 @@ def scene_figures(maps: dict, frames, track, eval_indices: list[int], output_dir
     fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.6 * rows + 0.6), squeeze=False)
     present: set[int] = set()
     for ax, (key, e) in zip(axes.flat, elements.items()):
-        ax.imshow(top_view(e["centres"], e["label"], up, ceiling, bounds, element_size=2 * maps[key].half_size),
+        ax.imshow(top_view(e.positions, e.labels, up, ceiling, bounds, element_size=e.size),
                   extent=(0, 1, 0, 1), interpolation="nearest")
         ax.set_title(key, fontsize=9)
-        present |= set(torch.unique(e["label"]).tolist())
+        present |= set(torch.unique(e.labels).tolist())
     for ax in axes.flat:
         ax.axis("off")
     class_legend(fig, sorted(c for c in present if c))
@@ -101,9 +100,8 @@ def scene_figures(maps: dict, frames, track, eval_indices: list[int], output_dir
         if frame.label is not None:
             panels.append(("ground truth", colorize(frame.label)))
         for key, m in maps.items():
-            e = elements[key]
-            rendered = render_labels(e["centres"], e["label"], frame.K, T, frame.height, frame.width, m.half_size)
-            panels.append((key, colorize(rendered)))
+            rendered = m.render(frame.K, T, frame.height, frame.width, probabilities=False)
+            panels.append((key, colorize(rendered.labels)))
         cols = min(4, len(panels))
         rows = math.ceil(len(panels) / cols)
         fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.8 * rows + 0.6), squeeze=False)

@@ -18,7 +18,7 @@ from torch import Tensor
 from semmap.errors import SemmapError
 from semmap.formats.trajectory import nearest_indices
 from semmap.geometry.alignment import DegenerateAlignment, apply_similarity, umeyama
-from semmap.geometry.se3 import invert
+from semmap.geometry.se3 import invert, rotation_angle
 from semmap.types import Trajectory
 
 ALIGNMENTS = ("se3", "sim3", "none")
@@ -75,13 +75,6 @@ def statistics(errors: np.ndarray, prefix: str) -> dict[str, float]:
 def ate_errors(est_T: Tensor, ref_T: Tensor) -> np.ndarray:
     """Translation error (M,) of matched, aligned poses (M,4,4)."""
     return (est_T[:, :3, 3] - ref_T[:, :3, 3]).norm(dim=-1).numpy()
-
-
-def rotation_angle(R: Tensor) -> Tensor:
-    """Angles (radians) of rotations (...,3,3), stable near 0 and pi."""
-    skew = torch.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
-    trace = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
-    return torch.atan2(skew.norm(dim=-1) / 2, (trace - 1) / 2)
 
 
 def rpe_errors(est_T: Tensor, ref_T: Tensor, delta: int = 1) -> tuple[np.ndarray, np.ndarray]:

@@ -32,6 +32,13 @@ def is_rigid(T: Tensor, tol: float = 1e-4) -> bool:
     return bool((ortho <= tol).all() and (det <= tol).all() and (bottom.abs() <= tol).all())
 
 
+def rotation_angle(R: Tensor) -> Tensor:
+    """Angles (radians) of rotations (...,3,3), stable near 0 and pi."""
+    skew = torch.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    trace = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
+    return torch.atan2(skew.norm(dim=-1) / 2, (trace - 1) / 2)
+
+
 def quat_to_matrix(q: Tensor) -> Tensor:
     """Unit quaternions (...,4) as (x, y, z, w) -> rotation matrices (...,3,3)."""
     q = q / q.norm(dim=-1, keepdim=True)

@@ -18,6 +18,7 @@ from semmap.lit.losses import inverse_frequency_weights, weighted_cross_entropy
 from semmap.lit.panels import panel_row, stack_rows
 from semmap.models.checkpoint import META_KEY, segmenter_meta
 from semmap.models.inference import predict_logits
+from semmap.utils.probabilities import predicted_labels
 
 log = logging.getLogger(__name__)
 
@@ -92,7 +93,7 @@ class SegmentationModule(L.LightningModule):
     def _eval_step(self, batch: dict, batch_idx: int, confusion: MulticlassConfusionMatrix, prefix: str) -> None:
         logits = predict_logits(self.net, self._input(batch["rgbd"]))
         label = batch["label"]
-        pred = logits[:, 1:].argmax(dim=1) + 1
+        pred = predicted_labels(logits, dim=1)
         confusion.update(pred, label)
         self.log(f"{prefix}/loss", weighted_cross_entropy(logits, label, self.class_weights),
                  on_step=False, on_epoch=True, sync_dist=True, batch_size=label.shape[0])

@@ -15,10 +15,10 @@ from torch import Tensor
 
 from semmap.classes import PALETTE
 from semmap.errors import DataError
-from semmap.geometry.voxels import VoxelHashTable
 from semmap.mapping.fusion import BayesFusion, MaxFusion
 from semmap.mapping.occupancy import OccupancyModel
 from semmap.mapping.voxel_map import VoxelMap
+from semmap.mapping.voxel_table import VoxelHashTable
 from semmap.utils.io import atomic_path
 
 NPZ_FORMAT = "semmap-voxel-map"

@@ -1,9 +1,8 @@
-"""Frames as map input: the prediction grid (crop c, rescale r), valid depth, and fast unprojection to the world."""
+"""Frames as map input: the prediction grid (crop c, rescale r) and valid depth (unprojection: geometry.projection)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -74,36 +73,9 @@ def grid_to_frame_pixels(uv: Tensor, frame_hw: tuple[int, int], crop: float, res
     return (uv - torch.tensor([left, top], dtype=uv.dtype) + 0.5) * scale - 0.5
 
 
-@lru_cache(maxsize=16)
-def _ray_grid(fx: float, fy: float, cx: float, cy: float, height: int, width: int) -> Tensor:
-    """(H*W,2) float32 (x/z, y/z) of each pixel centre."""
-    v, u = torch.meshgrid(torch.arange(height, dtype=torch.float64), torch.arange(width, dtype=torch.float64),
-                          indexing="ij")
-    return torch.stack([(u - cx) / fx, (v - cy) / fy], dim=-1).reshape(-1, 2).to(torch.float32)
-
-
-def ray_grid(K: Tensor, height: int, width: int) -> Tensor:
-    K = K.to(torch.float64)
-    return _ray_grid(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), int(height), int(width))
-
-
 def depth_validity(depth: Tensor, min_depth: float, max_depth: float) -> tuple[Tensor, dict[str, int]]:
     """(H,W) metres -> usable (H,W) bool and counts of the pixels left out: no reading (0, NaN) or out of range."""
     finite = torch.isfinite(depth)
     reading = finite & (depth > 0)
     in_range = reading & (depth >= min_depth) & (depth <= max_depth)
     return in_range, {"no_depth": int((~reading).sum()), "out_of_range": int((reading & ~in_range).sum())}
-
-
-def unproject_pixels(depth: Tensor, K: Tensor, T_wc: Tensor, valid: Tensor) -> tuple[Tensor, Tensor]:
-    """World points (N,3) float32 of the valid pixels (row-major order) and their flat pixel indices (N,).
-
-    depth (H,W) metres, K (3,3), T_wc (4,4) camera-to-world, valid (H,W) bool.
-    """
-    H, W = depth.shape[-2:]
-    index = valid.reshape(-1).nonzero().squeeze(1)
-    z = depth.reshape(-1).index_select(0, index).to(torch.float32)
-    xy = ray_grid(K, H, W).index_select(0, index)
-    points_c = torch.cat([xy * z[:, None], z[:, None]], dim=1)
-    T = T_wc.to(torch.float32)
-    return torch.addmm(T[:3, 3], points_c, T[:3, :3].T), index

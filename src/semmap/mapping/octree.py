@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from semmap.geometry.voxels import TREE_DEPTH
+from semmap.geometry.voxel_keys import TREE_DEPTH
 
 NODE_BYTES = 16  # OctoMap's OcTreeNode on a 64-bit machine: float log-odds + pointer to the children array
 CHILDREN_BYTES = 8 * 8  # an inner node's array of 8 child pointers

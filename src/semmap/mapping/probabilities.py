@@ -6,30 +6,8 @@ import torch
 from torch import Tensor
 
 from semmap.classes import UNLABELLED
-from semmap.errors import SemmapError
-from semmap.utils.probabilities import kl_divergence, predicted_labels  # noqa: F401 (re-exported)
-
-
-class ProbabilityError(SemmapError, ValueError):
-    """Probabilities that are not (N,C) non-negative rows summing to one."""
-
-
-def check_probabilities(probs: Tensor, dim: int = -1, atol: float = 1e-3, what: str = "probabilities") -> Tensor:
-    """Refuse non-finite, negative or unnormalised probabilities along dim; returns probs unchanged."""
-    if not torch.is_floating_point(probs):
-        raise ProbabilityError(f"{what} must be floating point, got {probs.dtype}")
-    if probs.numel() == 0:
-        return probs
-    if not bool(torch.isfinite(probs).all()):
-        raise ProbabilityError(f"{what} hold NaN or infinite values")
-    if float(probs.min()) < -1e-6:
-        raise ProbabilityError(f"{what} hold negative values (min {float(probs.min()):.3g})")
-    sums = probs.sum(dim=dim, dtype=torch.float32)
-    worst = float((sums - 1).abs().max())
-    if worst > atol:
-        raise ProbabilityError(f"{what} do not sum to one over classes (worst row sums to "
-                               f"{float(sums.flatten()[(sums - 1).abs().flatten().argmax()]):.4f})")
-    return probs
+from semmap.utils.probabilities import (ProbabilityError, check_probabilities, kl_divergence,  # noqa: F401
+                                        one_hot, predicted_labels)  # (re-exported)
 
 
 def segment_log_product(log_probs: Tensor, group: Tensor, num_groups: int) -> Tensor:
@@ -62,11 +40,6 @@ def majority_vote(probs: Tensor, group: Tensor, num_groups: int) -> Tensor:
     votes = torch.zeros(num_groups, probs.shape[1], dtype=probs.dtype, device=probs.device)
     votes.index_put_((group, labels), torch.ones_like(labels, dtype=probs.dtype), accumulate=True)
     return votes / votes.sum(dim=1, keepdim=True).clamp_min(1)
-
-
-def one_hot(labels: Tensor, num_classes: int) -> Tensor:
-    """Class ids (...) -> float32 one-hot (...,C)."""
-    return torch.nn.functional.one_hot(labels.clamp(0, num_classes - 1), num_classes).to(torch.float32)
 
 
 __all__ = ["ProbabilityError", "check_probabilities", "predicted_labels", "product_of_experts", "segment_mean",

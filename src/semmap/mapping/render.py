@@ -7,6 +7,8 @@ import math
 import torch
 from torch import Tensor
 
+from semmap.geometry.projection import project_world
+
 DEPTH_QUANTUM = 1e-4  # metres: the z-buffer compares depths to 0.1 mm
 INDEX_BITS = 40
 
@@ -20,15 +22,11 @@ def render_index(centres_w: Tensor, K: Tensor, T_wc: Tensor, height: int, width:
     depth of its face towards the camera (a voxel of side 2 * half_size). The nearest centre wins.
     """
     device = centres_w.device
-    T_cw = torch.linalg.inv(T_wc.to(torch.float64))
-    R, t = T_cw[:3, :3].to(torch.float32), T_cw[:3, 3].to(torch.float32)
-    p = torch.addmm(t, centres_w.to(torch.float32), R.T)
-    K = K.to(torch.float32)
-    fx, fy, cx, cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])
-    z = p[:, 2]
+    uv, z = project_world(centres_w, K, T_wc)  # (u, v) only matter in front of the camera
     front = z > near
-    u = fx * p[:, 0] / z.clamp_min(near) + cx
-    v = fy * p[:, 1] / z.clamp_min(near) + cy
+    u, v = uv[:, 0], uv[:, 1]
+    K32 = K.to(torch.float32)
+    fx, fy = float(K32[0, 0]), float(K32[1, 1])
     z_front = (z - half_size).clamp_min(near)  # the face towards the camera, the widest part of the voxel's image
     ru = (half_size * fx / z_front) if half_size > 0 else torch.zeros_like(z)
     rv = (half_size * fy / z_front) if half_size > 0 else torch.zeros_like(z)
@@ -72,13 +70,3 @@ def render_index(centres_w: Tensor, K: Tensor, T_wc: Tensor, height: int, width:
     depth = torch.where(hit, (zbuf >> INDEX_BITS).to(torch.float32) * DEPTH_QUANTUM,
                         torch.full(zbuf.shape, math.inf, device=device))
     return index.reshape(height, width), depth.reshape(height, width)
-
-
-def render_labels(centres_w: Tensor, labels: Tensor, K: Tensor, T_wc: Tensor, height: int, width: int,
-                  half_size: float = 0.0) -> Tensor:
-    """(H,W) int64 class ids the map shows in this camera, 0 where it shows nothing."""
-    index, _ = render_index(centres_w, K, T_wc, height, width, half_size)
-    out = torch.zeros(height * width, dtype=torch.int64, device=centres_w.device)
-    seen = index.reshape(-1) >= 0
-    out[seen] = labels.long()[index.reshape(-1)[seen]]
-    return out.reshape(height, width)

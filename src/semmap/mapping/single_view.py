@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import torch
 from torch import Tensor
 
-from semmap.mapping.probabilities import predicted_labels
+from semmap.mapping.protocol import MapElements, Rendering, render_elements
+from semmap.observation import Observation
+from semmap.utils.probabilities import predicted_labels
 
 
 class SingleViewMap:
@@ -22,6 +26,13 @@ class SingleViewMap:
         self._parts: dict[str, list[Tensor]] = {"points": [], "label": [], "confidence": [], "colour": [],
                                                 "probs": []}
         self._cache: dict[str, Tensor] | None = None
+        self._elements: MapElements | None = None
+
+    def integrate(self, obs: Observation) -> None:
+        """Every labelled pixel of the observation with valid depth becomes a point."""
+        cloud = obs.unprojected()
+        keep = cloud.labelled
+        self.add(cloud.points_w[keep], cloud.probs[keep], cloud.rgb[keep])
 
     def add(self, points_w: Tensor, probs: Tensor, rgb: Tensor) -> None:
         """Append points (N,3) world metres with their probabilities (N,C) and colours (N,3) in [0,1]."""
@@ -32,7 +43,7 @@ class SingleViewMap:
         self._parts["colour"].append((rgb.clamp(0, 1) * 255 + 0.5).to(torch.uint8))
         if self.keep_probs:
             self._parts["probs"].append(probs.to(torch.float16))
-        self._cache = None
+        self._cache = self._elements = None
 
     def arrays(self) -> dict[str, Tensor]:
         """The concatenated arrays: points, label, confidence, colour (and probs when kept)."""
@@ -50,10 +61,23 @@ class SingleViewMap:
     def nbytes(self) -> int:
         return sum(t.numel() * t.element_size() for parts in self._parts.values() for t in parts)
 
-    half_size = 0.0  # drawn as points
+    def elements(self) -> MapElements:
+        """The points, with their class probabilities when kept; a dense cloud (thinned for 3D matching)."""
+        if self._elements is None:
+            a = self.arrays()
+            self._elements = MapElements(a["points"], a["label"].long(), a["confidence"].float(),
+                                         a["colour"].float() / 255.0, size=0.0, probs=a.get("probs"), dense=True)
+        return self._elements
 
-    def elements(self) -> dict[str, Tensor]:
-        """positions (N,3), label (N,) int64, confidence (N,), colour (N,3) in [0,1]."""
-        a = self.arrays()
-        return {"centres": a["points"], "label": a["label"].long(), "confidence": a["confidence"].float(),
-                "colour": a["colour"].float() / 255.0}
+    def render(self, K: Tensor, T_wc: Tensor, height: int, width: int, probabilities: bool = True) -> Rendering:
+        return render_elements(self.elements(), K, T_wc, height, width, probabilities)
+
+    def statistics(self) -> dict:
+        return {"points": len(self)}
+
+    def export(self, folder: Path, name: str) -> list[Path]:
+        """name.ply: the points in class colours, with labels, confidence and RGB."""
+        from semmap.mapping.export import write_ply
+
+        e = self.elements()
+        return [write_ply(Path(folder) / f"{name}.ply", e.positions, e.labels, e.colours, e.confidence)]

@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import torch
 from torch import Tensor
 
-from semmap.errors import ConfigError
-from semmap.geometry.voxels import ScanKeys, VoxelHashTable, keys_to_coords, scan_keys, unpack_keys
+from semmap.errors import ConfigError, SemmapError
+from semmap.geometry.scan import OutsideTreeError, ScanKeys, scan_keys
+from semmap.geometry.voxel_keys import keys_to_coords, unpack_keys
 from semmap.mapping.fusion import BayesFusion, MaxFusion
 from semmap.mapping.occupancy import OccupancyModel
+from semmap.mapping.octree import prune
+from semmap.mapping.protocol import MapElements, Rendering, render_elements
+from semmap.observation import Observation
+from semmap.mapping.voxel_table import VoxelHashTable
 
 
 class VoxelMap:
@@ -16,17 +23,25 @@ class VoxelMap:
 
     Every voxel a ray passes or ends in has a log-odds occupancy (`logodds`, float32). Voxels that received at
     least one labelled end point also have a semantic slot (`sem_index` >= 0) into the fusion's state and the
-    mean colour of the points that hit them. `integrate` is one scan, updated as OctoMap's insertPointCloud.
+    mean colour of the points that hit them. `insert_scan` is one scan, updated as OctoMap's insertPointCloud;
+    `integrate` takes an observation's scan (shared with the other maps of its resolution).
+
+    coherence: None casts every ray whole (OctoMap's voxels exactly) or a CoherentRays; write_octomap: export
+    also writes the occupancy as an OctoMap .bt file.
     """
 
     def __init__(self, resolution: float, fusion: BayesFusion | MaxFusion, occupancy: OccupancyModel | None = None,
-                 max_range: float = -1.0, device=None, capacity: int = 1 << 12):
+                 max_range: float = -1.0, device=None, capacity: int = 1 << 12, coherence=None,
+                 write_octomap: bool = False):
         if not resolution > 0:
             raise ConfigError(f"map resolution must be positive, got {resolution}")
         self.resolution = float(resolution)
         self.fusion = fusion
         self.occupancy = occupancy or OccupancyModel()
         self.max_range = float(max_range)
+        self.coherence = coherence
+        self.write_octomap = bool(write_octomap)
+        self._elements: MapElements | None = None
         self.device = torch.device(device) if device is not None else torch.device("cpu")
         self.table = VoxelHashTable(capacity, self.device)
         self.logodds = torch.empty(0, dtype=torch.float32, device=self.device)
@@ -74,8 +89,17 @@ class VoxelMap:
             self.hits = torch.cat([self.hits, torch.zeros(count, dtype=torch.int32, device=self.device)])
         return slots
 
-    def integrate(self, origin: Tensor, points: Tensor, probs: Tensor | None = None, rgb: Tensor | None = None,
-                  labelled: Tensor | None = None, ray_start: Tensor | None = None) -> ScanKeys:
+    def integrate(self, obs: Observation) -> None:
+        """The observation's scan at this map's resolution, with its labelled points' probabilities and colours."""
+        cloud = obs.unprojected()
+        try:
+            keys = obs.scan(self.resolution, self.max_range, self.coherence)
+        except OutsideTreeError as error:
+            raise SemmapError(f"frame {obs.frame.scene}/{obs.frame.frame_id}: {error}") from None
+        self.apply(keys, cloud.probs, cloud.rgb, cloud.labelled)
+
+    def insert_scan(self, origin: Tensor, points: Tensor, probs: Tensor | None = None, rgb: Tensor | None = None,
+                    labelled: Tensor | None = None, ray_start: Tensor | None = None) -> ScanKeys:
         """Insert one scan: sensor origin (3,), end points (N,3) world metres, class probabilities (N,C),
         colours (N,3) in [0,1], labelled (N,) bool (points whose probabilities count; default all), ray_start
         (N,) optional fractions of the rays other rays of the scan are known to cover (CoherentRays.starts).
@@ -90,6 +114,7 @@ class VoxelMap:
     def apply(self, keys: ScanKeys, probs: Tensor | None = None, rgb: Tensor | None = None,
               labelled: Tensor | None = None) -> None:
         """The updates of one scan whose voxels scan_keys computed (maps of one resolution can share them)."""
+        self._elements = None
         free = self._voxels(keys.free)
         occ = self._voxels(keys.occupied)
         self.logodds[free] = self.occupancy.update(self.logodds[free], hit=False)
@@ -144,18 +169,40 @@ class VoxelMap:
         keep = self.occupancy.occupied(self.logodds[voxels])
         return voxels[keep], slots[keep]
 
-    @property
-    def half_size(self) -> float:
-        """Half a voxel side: drawn as squares of the voxel's projected size."""
-        return self.resolution / 2
+    def elements(self) -> MapElements:
+        """Occupied labelled voxels: centres (float64), fused labels, confidence, mean colour, probabilities."""
+        if self._elements is None:
+            voxels, slots = self.semantic_occupied()
+            state = {k: v[slots] for k, v in self.sem_state.items()}
+            label, conf = self.fusion.labels(state)
+            self._elements = MapElements(self.centres(voxels), label, conf, self.colour[slots], size=self.resolution,
+                                         probs=self.fusion.probabilities(state))
+        return self._elements
 
-    def elements(self) -> dict[str, Tensor]:
-        """Occupied labelled voxels: centres (M,3) float64, label (M,), confidence (M,), colour (M,3) in [0,1]."""
-        voxels, slots = self.semantic_occupied()
-        state = {k: v[slots] for k, v in self.sem_state.items()}
-        label, conf = self.fusion.labels(state)
-        return {"centres": self.centres(voxels), "label": label, "confidence": conf, "colour": self.colour[slots],
-                "keys": self.keys(voxels)}
+    def render(self, K: Tensor, T_wc: Tensor, height: int, width: int, probabilities: bool = True) -> Rendering:
+        """Each occupied labelled voxel drawn as a square of its projected size (z-buffered)."""
+        return render_elements(self.elements(), K, T_wc, height, width, probabilities)
+
+    def statistics(self) -> dict:
+        """Occupied, labelled and known voxels, the pruned octree's size, bytes per occupied voxel."""
+        voxels = int(self.occupied_mask().sum())
+        tree = prune(self.keys(), self.logodds)
+        return {"voxels": voxels, "labelled_voxels": int(self.semantic_occupied()[0].numel()),
+                "known_voxels": len(self), "octree": {"leaves": tree.leaves, "nodes": tree.nodes,
+                                                      "bytes": tree.nbytes()},
+                "bytes_per_occupied_voxel": self.nbytes() / max(1, voxels)}
+
+    def export(self, folder: Path, name: str) -> list[Path]:
+        """name.npz (our semantic map file), name.ply (voxel centres), and name.bt (OctoMap) if write_octomap."""
+        from semmap.mapping.export import save_npz, write_bt, write_ply
+
+        folder = Path(folder)
+        e = self.elements()
+        paths = [save_npz(folder / f"{name}.npz", self),
+                 write_ply(folder / f"{name}.ply", e.positions, e.labels, e.colours, e.confidence)]
+        if self.write_octomap:
+            paths.append(write_bt(folder / f"{name}.bt", self))
+        return paths
 
     def semantic_probabilities(self, slots: Tensor) -> Tensor:
         return self.fusion.probabilities({k: v[slots] for k, v in self.sem_state.items()})

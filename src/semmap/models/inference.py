@@ -8,6 +8,8 @@ from torch import Tensor, nn
 
 from semmap.classes import UNLABELLED
 from semmap.errors import ConfigError
+from semmap.models.heads import ClassifierHead
+from semmap.utils.probabilities import predicted_labels
 
 # Class 0 (unlabelled) gets this logit instead of the network's: finite, so differences stay finite (ONNX parity),
 # and low enough that softmax gives it probability exactly 0 in float32 and argmax never picks it.
@@ -58,7 +60,42 @@ def predict_logits(net: nn.Module, rgbd: Tensor) -> Tensor:
 
 def predict_labels(net: nn.Module, rgbd: Tensor) -> Tensor:
     """rgbd (B,4,H,W) -> class ids (B,H,W) in 1..num_classes-1."""
-    return predict_logits(net, rgbd)[:, 1:].argmax(dim=1) + 1
+    return predicted_labels(predict_logits(net, rgbd), dim=1)
 
 
-__all__ = ["Predictor", "UNLABELLED", "UNLABELLED_LOGIT", "check_input", "predict_labels", "predict_logits"]
+def final_classifier(net: nn.Module) -> ClassifierHead:
+    """The net's last ClassifierHead (in net.head): its input is the penultimate layer."""
+    head = getattr(net, "head", None)
+    found = [m for m in head.modules() if isinstance(m, ClassifierHead)] if isinstance(head, nn.Module) else []
+    if not found:
+        raise ConfigError(f"the segmenter ({type(net).__name__}) has no ClassifierHead in its head, so no "
+                          "penultimate-layer features to return")
+    return found[-1]
+
+
+def feature_channels(net: nn.Module) -> int:
+    """F of predict_logits_and_features: mobilenet_rgbd make_divisible(1024 w), the PSPNets head_channels."""
+    return int(final_classifier(net).classifier.in_channels)
+
+
+def predict_logits_and_features(net: nn.Module, rgbd: Tensor) -> tuple[Tensor, Tensor]:
+    """rgbd (B,4,H,W) normalised -> logits (B,num_classes,H,W) exactly as predict_logits, features (B,F,H,W) float32.
+
+    features: the input of the final 1x1 classifier at 1/8 resolution (mobilenet_rgbd: the backbone's output;
+    the PSPNets: the 3x3 conv after pyramid pooling), upsampled bilinearly (align_corners=False) to the input
+    size like the logits. F = feature_channels(net). Runs without gradients.
+    """
+    check_input(net, rgbd)
+    captured = []
+    hook = final_classifier(net).register_forward_pre_hook(lambda module, args: captured.append(args[0]))
+    try:
+        with torch.no_grad():
+            logits = Predictor(net)(rgbd)
+    finally:
+        hook.remove()
+    features = F.interpolate(captured[-1].float(), size=rgbd.shape[-2:], mode="bilinear", align_corners=False)
+    return logits, features
+
+
+__all__ = ["Predictor", "UNLABELLED", "UNLABELLED_LOGIT", "check_input", "feature_channels", "final_classifier",
+           "predict_labels", "predict_logits", "predict_logits_and_features"]

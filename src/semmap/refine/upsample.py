@@ -7,6 +7,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from semmap.errors import SemmapError
+from semmap.utils.probabilities import predicted_labels
 
 
 def upsample_logits(logits: Tensor, size: tuple[int, int]) -> Tensor:
@@ -27,4 +28,4 @@ def probabilities(logits: Tensor, dim: int = -3) -> Tensor:
 
 def labels(probs: Tensor) -> Tensor:
     """Class probabilities (...,C,H,W) -> class ids (...,H,W) in 1..C-1 (class 0, unlabelled, never wins)."""
-    return probs[..., 1:, :, :].argmax(dim=-3) + 1
+    return predicted_labels(probs, dim=-3)

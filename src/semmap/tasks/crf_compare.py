@@ -27,8 +27,9 @@ from semmap.evaluation.report import markdown_table, num, pct  # noqa: E402
 from semmap.evaluation.segmentation import confusion_matrix, metrics_from_confusion  # noqa: E402
 from semmap.models.checkpoint import load_segmenter  # noqa: E402
 from semmap.refine.checks import check_iterations  # noqa: E402
-from semmap.tasks.crf_search import (SegmentedFrame, crf_params, refine_frame, scene_split,  # noqa: E402
-                                     segment_frames, select_frames)
+from semmap.tasks.crf_search import (SegmentedFrame, crf_params, refine_frame, segment_frames,  # noqa: E402
+                                     select_frames)
+from semmap.tasks.splits import split_dataset  # noqa: E402
 from semmap.utils.io import write_json_atomic, write_text_atomic  # noqa: E402
 
 BACKENDS = ("pydensecrf", "fast")
@@ -121,7 +122,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     check_iterations(cfg.crf.iterations)
     iterations = compare_iterations(cfg.task.iterations)
     net, meta = load_segmenter(cfg.ckpt_path, num_classes=NUM_CLASSES)
-    dataset = scene_split(instantiate(cfg.data.dataset), meta, cfg.task.get("split"), cfg.ckpt_path)
+    dataset, _ = split_dataset(cfg.task.get("split"), meta, instantiate(cfg.data.dataset), checkpoint=cfg.ckpt_path)
     indices = select_frames(dataset, None, int(cfg.task.frames))
     if not indices:
         raise ConfigError("no frames to compare on")

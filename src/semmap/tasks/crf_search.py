@@ -26,16 +26,16 @@ from tqdm import tqdm  # noqa: E402
 
 from semmap.classes import NUM_CLASSES  # noqa: E402
 from semmap.data.base import RGBDDataset  # noqa: E402
-from semmap.data.transforms import normalize_rgbd  # noqa: E402
-from semmap.errors import ConfigError, DataError, SemmapError  # noqa: E402
+from semmap.errors import ConfigError, SemmapError  # noqa: E402
 from semmap.evaluation.figures import save_figure  # noqa: E402
 from semmap.evaluation.report import markdown_table, pct  # noqa: E402
 from semmap.evaluation.segmentation import confusion_matrix, metrics_from_confusion  # noqa: E402
+from semmap.labels.segmenter import segment  # noqa: E402
 from semmap.models.checkpoint import load_segmenter  # noqa: E402
-from semmap.models.inference import predict_logits  # noqa: E402
 from semmap.refine.checks import check_iterations  # noqa: E402
 from semmap.refine.search import PARAMS, candidates, check_ranges  # noqa: E402
 from semmap.refine.upsample import labels  # noqa: E402
+from semmap.tasks.splits import split_dataset  # noqa: E402
 from semmap.utils.io import write_json_atomic, write_text_atomic  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -53,11 +53,6 @@ class SegmentedFrame:
     label: Tensor | None
 
 
-def frame_source(dataset: RGBDDataset, index: int) -> str:
-    record = dataset.records[index]
-    return str(record.files.get("depth") or next(iter(record.files.values()), f"frame {index}"))
-
-
 def select_frames(dataset: RGBDDataset, per_scene: int | None = None, total: int | None = None) -> list[int]:
     """Indices of per_scene evenly spaced frames of each scene (all when None), then `total` evenly spaced."""
     chosen = []
@@ -72,34 +67,15 @@ def select_frames(dataset: RGBDDataset, per_scene: int | None = None, total: int
     return chosen
 
 
-def scene_split(dataset: RGBDDataset, meta: dict, split: str | None, ckpt: str) -> RGBDDataset:
-    """The frames of the checkpoint's train/val/test scenes (split), or every frame (split null)."""
-    if split is None:
-        return dataset
-    if split not in ("train", "val", "test"):
-        raise ConfigError(f"task.split must be train, val, test or null, got {split!r}")
-    scenes = (meta.get("splits") or {}).get(split)
-    if not scenes:
-        raise DataError(ckpt, f"records no {split} split; use task.split=null to use every frame")
-    missing = [s for s in scenes if s not in dataset.scenes]
-    if missing:
-        raise ConfigError(f"the checkpoint's {split} scenes {missing} are not in this dataset "
-                          f"(scenes: {dataset.scenes}); use task.split=null to use every frame")
-    return dataset.select_scenes(list(scenes))
-
-
 def segment_frames(net, dataset: RGBDDataset, indices: list[int], max_depth: float, device="cpu",
                    progress: bool = True) -> list[SegmentedFrame]:
-    """The network's upsampled class probabilities for the chosen frames (stored as float16)."""
+    """The network's upsampled class probabilities for the chosen frames (semmap.labels.segmenter.segment),
+    stored as float16."""
     out = []
-    for i in tqdm(indices, desc="segmenting", unit="frame", disable=not progress):
-        frame = dataset[i]
-        if not bool(torch.isfinite(frame.depth).all()):
-            raise DataError(frame_source(dataset, i), "depth holds non-finite values (NaN or inf)")
-        rgbd = normalize_rgbd(frame.rgb, frame.depth, max_depth)[None].to(device)
-        probs = predict_logits(net, rgbd)[0].float().softmax(0).cpu()
+    for segmented in segment(net, dataset, indices, max_depth=max_depth, device=device, progress=progress):
+        frame = segmented.frame
         rgb = (frame.rgb.permute(1, 2, 0) * 255).round().clamp(0, 255).to(torch.uint8).contiguous()
-        out.append(SegmentedFrame(f"{frame.scene}/{frame.frame_id}", probs.half(), rgb, frame.label))
+        out.append(SegmentedFrame(f"{frame.scene}/{frame.frame_id}", segmented.probs.half(), rgb, frame.label))
     return out
 
 
@@ -205,7 +181,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     dataset = instantiate(cfg.data.dataset)
     if not dataset.has_labels:
         raise ConfigError(f"data={cfg.data.name} has no labels; task=crf_search scores against ground truth")
-    dataset = scene_split(dataset, meta, cfg.task.get("split"), cfg.ckpt_path)
+    dataset, _ = split_dataset(cfg.task.get("split"), meta, dataset, checkpoint=cfg.ckpt_path)
     indices = select_frames(dataset, int(search.per_scene), search.get("max_frames"))
     if not indices:
         raise ConfigError("no frames to search on")

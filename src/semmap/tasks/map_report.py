@@ -21,7 +21,7 @@ def method_rows(methods: dict) -> tuple[list[str], list[list]]:
         h = b["heldout"]
         rows.append([key, pct(b["overall_acc"]), pct(b["mean_class_acc"]), pct(b["miou"]), pct(b["coverage"]),
                      pct(h["overall_acc"]), pct(h["miou"]), pct(h["coverage"]), pct(b["acc_3d"]), pct(b["miou_3d"]),
-                     pct(b["completeness_3d"]), b.get("voxels", b.get("points")), _mb(b["bytes"]),
+                     pct(b["completeness_3d"]), b.get("voxels", b.get("points", b.get("elements"))), _mb(b["bytes"]),
                      _mb(b.get("bytes_disk")), num(b["ms_per_frame"], 0)])
     return headers, rows
 
@@ -57,10 +57,11 @@ def write_report(report: dict, output_dir: Path) -> None:
         blocks.append(html_paragraph(line))
     md += [markdown_table(headers, rows), ""]
     blocks.append(html_table(headers, rows, "All methods"))
-    mv = report["methods"].get("multi_view")
-    if mv is not None:
+    for key, mv in report["methods"].items():  # maps that report the multi-view tables
+        if "per_feature" not in mv:
+            continue
         t3, r3, t4, r4 = multiview_rows(mv)
-        md += ["## Multi-view map over ORB map points (overall / per-class accuracy, %)", "",
+        md += [f"## {key}: multi-view map over ORB map points (overall / per-class accuracy, %)", "",
                markdown_table(t3, r3), "", markdown_table(t4, r4), ""]
         blocks += [html_table(t3, r3, "Multi-view accuracies (overall / per class, %; the seed's Table 3)"),
                    html_table(t4, r4, "Diversity of the observations of wrong map points (the seed's Table 4)")]

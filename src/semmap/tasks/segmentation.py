@@ -17,20 +17,20 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 from torch import Tensor, nn
-from tqdm import tqdm
 
 from semmap.classes import CLASS_NAMES, NUM_CLASSES
 from semmap.data.base import RGBDDataset
-from semmap.data.transforms import normalize_rgbd
 from semmap.errors import ConfigError, DataError, SemmapError
 from semmap.evaluation.overlays import segmentation_examples, to_uint8
 from semmap.evaluation.report import html_figure, html_page, html_paragraph, html_table, markdown_table, num, pct
 from semmap.evaluation.segmentation import confusion_matrix, summary_block
+from semmap.labels.segmenter import frame_source, segment
 from semmap.models.checkpoint import load_segmenter
-from semmap.models.inference import predict_logits
 from semmap.refine import FastDenseCRF, PyDenseCRF
 from semmap.tasks.crf_report import crf_blocks, crf_examples_figure, table1
+from semmap.tasks.splits import split_dataset
 from semmap.utils.io import write_json_atomic, write_text_atomic
+from semmap.utils.probabilities import predicted_labels
 
 log = logging.getLogger(__name__)
 
@@ -62,47 +62,25 @@ class FrameEvaluation:
         return sum(self.ms_refine) / len(self.ms_refine) if self.ms_refine else None
 
 
-def frame_source(dataset: RGBDDataset, index: int) -> str:
-    """The file a frame came from (its depth image where known), for error messages."""
-    record = dataset.records[index] if hasattr(dataset, "records") else None
-    if record is not None and record.files:
-        return str(record.files.get("depth") or next(iter(record.files.values())))
-    return f"frame {index}"
-
-
-def labels_from_probs(probs: Tensor) -> Tensor:
-    """(21,H,W) -> (H,W) class ids 1..20 (class 0 is never predicted)."""
-    return probs[1:].argmax(dim=0) + 1
-
-
 def evaluate_frames(net: nn.Module, dataset: RGBDDataset, *, max_depth: float, refine: Refine | None = None,
                     device: str | torch.device = "cpu", examples: int = 0, progress: bool = True) -> FrameEvaluation:
     """Run the network on every labelled frame; accumulate confusion matrices before and after `refine`.
 
-    For each frame: rgbd = normalize_rgbd(rgb, depth, max_depth); logits = predict_logits (bilinear to the
-    frame); probs = softmax; labels = argmax over 1..20. With `refine`, probs_refined = refine(probs on CPU,
-    rgb uint8) are scored too. `examples` frames, evenly spaced, are kept for figures.
+    For each frame (semmap.labels.segmenter.segment): rgbd = normalize_rgbd(rgb, depth, max_depth); logits =
+    predict_logits (bilinear to the frame); probs = softmax; labels = argmax over 1..20 (predicted_labels). With
+    `refine`, probs_refined = refine(probs on CPU, rgb uint8) are scored too. `examples` frames, evenly spaced,
+    are kept for figures.
     """
     n = len(dataset)
     result = FrameEvaluation(torch.zeros(NUM_CLASSES, NUM_CLASSES, dtype=torch.int64),
                              torch.zeros(NUM_CLASSES, NUM_CLASSES, dtype=torch.int64) if refine else None)
     keep = {round(i * (n - 1) / max(examples - 1, 1)) for i in range(examples)} if examples and n else set()
-    net = net.to(device).eval().to(memory_format=torch.channels_last)  # NHWC: faster convolutions
-    for i in tqdm(range(n), desc="segmenting", disable=not progress, unit="frame"):
-        frame = dataset[i]
+    for segmented in segment(net, dataset, max_depth=max_depth, device=device, progress=progress):
+        i, frame, probs = segmented.index, segmented.frame, segmented.probs
         if frame.label is None:
             raise DataError(frame_source(dataset, i), "has no labels: task=segmentation needs labelled frames")
-        if not bool(torch.isfinite(frame.depth).all()):
-            raise DataError(frame_source(dataset, i), "depth holds non-finite values (NaN or inf)")
-        rgbd = normalize_rgbd(frame.rgb, frame.depth, max_depth)[None].to(device)
-        rgbd = rgbd.contiguous(memory_format=torch.channels_last)
-        start = time.perf_counter()
-        logits = predict_logits(net, rgbd)[0]
-        if logits.is_cuda:
-            torch.cuda.synchronize()
-        result.ms_net.append(1000 * (time.perf_counter() - start))
-        probs = logits.softmax(dim=0).cpu()
-        pred = labels_from_probs(probs)
+        result.ms_net.append(segmented.ms)
+        pred = predicted_labels(probs, dim=0)
         result.confusion += confusion_matrix(pred, frame.label)
         preds = {"network": pred}
         if refine is not None:
@@ -113,7 +91,7 @@ def evaluate_frames(net: nn.Module, dataset: RGBDDataset, *, max_depth: float, r
             except SemmapError as error:  # e.g. NaN network output: say which frame
                 raise SemmapError(f"{frame_source(dataset, i)}: {error}") from None
             result.ms_refine.append(1000 * (time.perf_counter() - start))
-            preds["refined"] = labels_from_probs(refined)
+            preds["refined"] = predicted_labels(refined, dim=0)
             result.refined += confusion_matrix(preds["refined"], frame.label)
         if i in keep:
             result.examples.append({"title": f"{frame.scene} / {frame.frame_id}", "rgb": to_uint8(frame.rgb),
@@ -134,24 +112,14 @@ def model_size(net: nn.Module) -> tuple[int, float]:
 
 
 def select_split(dataset: RGBDDataset, meta: dict, split: str | None, path: str) -> tuple[RGBDDataset, list[str]]:
-    """The frames of the checkpoint's train/val/test scenes (split), or all frames (split null)."""
+    """The frames of the checkpoint's train/val/test scenes (split), or all frames (split null, with a warning
+    when the checkpoint's training scenes are among them). Errors: semmap.tasks.splits.split_scenes."""
     if split is None:
         trained_on = sorted(set((meta.get("splits") or {}).get("train", [])) & set(dataset.scenes))
         if trained_on:
             log.warning("task.split=null evaluates every frame, the checkpoint's training scenes %s included; "
                         "task.split=test evaluates its test scenes only", trained_on)
-        return dataset, dataset.scenes
-    splits = meta.get("splits") or {}
-    if split not in ("train", "val", "test"):
-        raise ConfigError(f"task.split must be train, val, test or null, got {split!r}")
-    if split not in splits:
-        raise DataError(path, f"records no {split} split; use task.split=null to evaluate every frame")
-    scenes = list(splits[split])
-    missing = [s for s in scenes if s not in dataset.scenes]
-    if missing:
-        raise ConfigError(f"the checkpoint's {split} scenes {missing} are not in this dataset (scenes: "
-                          f"{dataset.scenes}); use task.split=null to evaluate every frame")
-    return dataset.select_scenes(scenes), scenes
+    return split_dataset(split, meta, dataset, checkpoint=path, null_hint="evaluate every frame")
 
 
 def model_label(meta: dict) -> str:

@@ -5,7 +5,8 @@ no timestamps: the index of a frame is round(timestamp * fps), as every loader h
 index / 30 s, so subsampled sequences (every_n) still find their poses. 4x4 rows and KITTI hold one pose per
 frame (row = index); Redwood .log stores each pose's frame id, which is looked up (ids may have gaps). Frames
 without a pose get None and are counted; none is guessed. `align` (sim3 | se3 | none) maps the file's poses
-onto the frames' ground truth.
+onto the frames' ground truth; it is fitted per scene on the whole sequence when the session is opened
+(`open(frames)`), then each step gives its aligned pose at once.
 """
 
 from __future__ import annotations
@@ -15,12 +16,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from semmap.errors import ConfigError, DataError
 from semmap.formats.trajectory import (FORMATS, STAMPED_FORMATS, detect_format, nearest_indices, read_redwood_log,
                                        read_trajectory)
 from semmap.geometry.alignment import DegenerateAlignment, apply_similarity, umeyama
-from semmap.tracking.source import PoseSource, PoseTrack
+from semmap.tracking.source import PoseSource, PoseStream, PoseTrack
 from semmap.types import Trajectory
 
 log = logging.getLogger(__name__)
@@ -92,42 +94,73 @@ class TrajectoryFilePoses(PoseSource):
         T = traj.T_wc[k]
         return T if bool(torch.isfinite(T).all()) else None
 
-    def _poses(self, frames):
+    def open(self, frames=None) -> "TrajectoryFileStream":
+        """A session; with align (sim3 | se3) `frames` must be the whole sequence: the alignment of each scene
+        is fitted on it (file pose, ground truth) before the first step. Reading a dataset here loads it; `run`
+        reads it once."""
         if self.align == "none":
-            for frame in frames:
-                yield self.lookup(frame.scene, frame.timestamp)
-            return
-        # alignment needs every pair first: collect (file pose, ground truth) per scene, then yield
-        frames = list(frames)
-        found = [self.lookup(f.scene, f.timestamp) for f in frames]
-        for scene in dict.fromkeys(f.scene for f in frames):
-            idx = [i for i, f in enumerate(frames) if f.scene == scene]
-            pairs = [i for i in idx if found[i] is not None and frames[i].T_wc is not None]
+            return TrajectoryFileStream(self, {})
+        if frames is None:
+            raise ConfigError(f"poses.align={self.align} needs the whole sequence first: open(frames)")
+        return TrajectoryFileStream(self, self._fit_alignments(frames))
+
+    def run(self, frames, progress: bool = False) -> PoseTrack:
+        if self.align != "none":  # the alignment reads every frame first: read them once
+            frames = list(tqdm(frames, desc=f"poses ({self.name}): reading frames", unit="frame",
+                               disable=not progress, leave=False))
+        return super().run(frames, progress)
+
+    def _fit_alignments(self, frames) -> dict[str, tuple]:
+        """(R, t, s) per scene mapping the file's poses onto the frames' ground truth (records self.alignment)."""
+        meta = [(f.scene, f.timestamp, f.T_wc) for f in frames]
+        found = [self.lookup(scene, timestamp) for scene, timestamp, _ in meta]
+        fitted = {}
+        for scene in dict.fromkeys(m[0] for m in meta):
+            idx = [i for i, m in enumerate(meta) if m[0] == scene]
+            pairs = [i for i in idx if found[i] is not None and meta[i][2] is not None]
             if len(pairs) < 3:
                 raise DataError(self.file_for(scene), f"poses.align={self.align} needs at least 3 frames with both "
                                                       f"a pose in the file and a ground-truth pose, found {len(pairs)}")
             est = torch.stack([found[i][:3, 3] for i in pairs])
-            ref = torch.stack([frames[i].T_wc[:3, 3].to(torch.float64) for i in pairs])
+            ref = torch.stack([meta[i][2][:3, 3].to(torch.float64) for i in pairs])
             try:
                 R, t, s = umeyama(est, ref, with_scale=self.align == "sim3")
             except DegenerateAlignment as error:
                 raise DataError(self.file_for(scene), f"cannot align to ground truth: {error}") from None
             self.alignment[scene] = {"R": R.tolist(), "t": t.tolist(), "s": s, "pairs": len(pairs)}
-            for i in idx:
-                if found[i] is not None:
-                    found[i] = apply_similarity(found[i][None], R, t, s)[0]
-        yield from found
+            fitted[scene] = (R, t, s)
+        return fitted
 
-    def _finish(self, track: PoseTrack) -> None:
-        track.info["path"] = str(self.path)
-        track.info["max_dt"] = self.max_dt
-        track.info["align"] = self.align
-        if self.alignment:
-            track.info["alignment"] = self.alignment
+
+class TrajectoryFileStream(PoseStream):
+    """Poses looked up in the file by timestamp or frame index, one frame at a time; aligned per scene where the
+    source aligns (the alignments were fitted when it was opened)."""
+
+    def __init__(self, source: TrajectoryFilePoses, alignments: dict[str, tuple]):
+        super().__init__(source)
+        self.alignments = alignments  # scene -> (R (3,3), t (3,), s)
+
+    def _pose(self, index, frame):
+        T = self.source.lookup(frame.scene, frame.timestamp)
+        if T is None or self.source.align == "none":
+            return T
+        if frame.scene not in self.alignments:
+            raise ValueError(f"poses=file: frame {frame.frame_id} of scene {frame.scene!r} is not in the sequence "
+                             f"this session was opened with (align={self.source.align} fits each scene first)")
+        R, t, s = self.alignments[frame.scene]
+        return apply_similarity(T[None], R, t, s)[0]
+
+    def _complete(self, track: PoseTrack) -> None:
+        source = self.source
+        track.info["path"] = str(source.path)
+        track.info["max_dt"] = source.max_dt
+        track.info["align"] = source.align
+        if source.alignment:
+            track.info["alignment"] = source.alignment
         if track.info["without_pose"]:
             log.warning("poses=file: %d of %d frame(s) have no pose in %s and are left out",
-                        track.info["without_pose"], track.info["frames"], self.path)
+                        track.info["without_pose"], track.info["frames"], source.path)
         if track.info["with_pose"] == 0:
-            raise DataError(self.file_for(track.scenes[0] if track.scenes else ""),
-                            f"no frame found a pose in this file (timestamps within {self.max_dt} s"
+            raise DataError(source.file_for(track.scenes[0] if track.scenes else ""),
+                            f"no frame found a pose in this file (timestamps within {source.max_dt} s"
                             f" or frame indices): do the file and the frames belong to the same sequence?")

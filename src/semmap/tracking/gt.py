@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import torch
 
-from semmap.tracking.source import PoseSource
+from semmap.tracking.source import PoseSource, PoseStream
+
+
+class GroundTruthStream(PoseStream):
+    """Each frame's own T_wc as float64 (None where the dataset has none)."""
+
+    def _pose(self, index, frame):
+        return None if frame.T_wc is None else frame.T_wc.to(torch.float64)
 
 
 class GroundTruthPoses(PoseSource):
@@ -12,6 +19,5 @@ class GroundTruthPoses(PoseSource):
 
     name = "gt"
 
-    def _poses(self, frames):
-        for frame in frames:
-            yield None if frame.T_wc is None else frame.T_wc.to(torch.float64)
+    def open(self, frames=None) -> GroundTruthStream:
+        return GroundTruthStream(self)

@@ -22,6 +22,7 @@ class MapPoints:
     obs_frame: np.ndarray  # (O,) int64 keyframe's index in the tracked frame sequence
     obs_keypoint: np.ndarray  # (O,) int64 keypoint index within that keyframe
     obs_uv: np.ndarray  # (O,2) float32 pixel (u, v)
+    ids: np.ndarray | None = None  # (P,) int64 each point's id while tracking (FrameObservations.point_ids)
 
     def __len__(self) -> int:
         return int(self.positions_w.shape[0])
@@ -122,4 +123,4 @@ class MapStore:
                          [self.scene[i] for i in keep], self.segment[keep].copy(),
                          self.colors[keep].copy(), cat(parts["point"], (0,), np.int64),
                          cat(parts["frame"], (0,), np.int64), cat(parts["keypoint"], (0,), np.int64),
-                         cat(parts["uv"], (0, 2), np.float32))
+                         cat(parts["uv"], (0, 2), np.float32), keep.astype(np.int64))

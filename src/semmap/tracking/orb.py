@@ -11,10 +11,15 @@ its unmatched keypoints. Points not re-observed soon after creation are culled. 
 is lost: it is relocalised by descriptor matching against the segment's map points and PnP-RANSAC without a
 prior; if that fails it gets no pose, and after `max_lost` lost frames in a row a new segment (a fresh map)
 starts. Everything is counted in `info`.
+
+All of that state lives in an OrbStream (`OrbTracker.open()`), one per pass, so a SLAM loop can track a frame,
+map it, and track the next: `T_wc = session.step(frame)`, then `session.observations` are the map points seen
+in that frame (ids, keypoint, pixel), and `session.finish()` the PoseTrack that `run` returns.
 """
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 import time
@@ -26,10 +31,12 @@ import torch
 from scipy.spatial import cKDTree
 
 from semmap.errors import ConfigError
+from semmap.geometry.projection import project_points, transform_points
+from semmap.geometry.se3 import rotation_angle
 from semmap.tracking.features import FrameFeatures, OrbExtractor, to_gray
 from semmap.tracking.map import MapStore
-from semmap.tracking.pose import pnp_ransac, project, refine_pose
-from semmap.tracking.source import PoseSource, PoseTrack
+from semmap.tracking.pose import pnp_ransac, refine_pose
+from semmap.tracking.source import FrameObservations, PoseSource, PoseStream, PoseTrack
 
 log = logging.getLogger(__name__)
 ANCHORS = ("gt", "identity")
@@ -63,6 +70,13 @@ def invert(T: np.ndarray) -> np.ndarray:
     out[:3, :3] = T[:3, :3].T
     out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
     return out
+
+
+def _project(T_cw: np.ndarray, points_w: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World points (M,3) -> pixels (M,2) and camera depth z (M,), float64 numpy: geometry's projection."""
+    points_c = transform_points(torch.from_numpy(T_cw), torch.from_numpy(points_w))
+    uv, z = project_points(points_c, torch.from_numpy(K))
+    return uv.numpy(), z.numpy()
 
 
 def hamming(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -99,20 +113,50 @@ class OrbTracker(PoseSource):
         self.cull_min_found_ratio, self.cull_min_observations = float(cull_min_found_ratio), int(cull_min_observations)
         self.max_lost, self.anchor = int(max_lost), anchor
 
-    # -- the pose-source protocol --------------------------------------------------------------
-    def _poses(self, frames):
-        self._reset()
-        for i, frame in enumerate(frames):
-            start = time.perf_counter()
-            T_wc = self.track_frame(i, frame)
-            self.seconds += time.perf_counter() - start
-            yield None if T_wc is None else torch.from_numpy(T_wc)
+    def open(self, frames=None) -> "OrbStream":
+        """A new tracking session (its own map, keyframes, segments and counts); `frames` is not needed."""
+        return OrbStream(self)
 
-    def _segments(self, poses: list) -> list[int]:
-        return [s if T is not None else -1 for s, T in zip(self.frame_segment, poses)]
+
+class OrbStream(PoseStream):
+    """One ORB tracking session: `step(frame)` tracks one frame against the session's map and returns its pose.
+
+    State (all of it lives here, none on the OrbTracker, so sessions do not share anything):
+        store       MapStore of every map point made so far (ids are stable: FrameObservations.point_ids)
+        segments    list of Segment (keyframes, local map, motion model) in order; `segment` the current one
+        observations  FrameObservations of the frame just stepped (see tracking/source.py); M = 0 when lost
+    `keyframes` and `map_points()` give the keyframes and the map so far; `finish()` the PoseTrack.
+    """
+
+    def __init__(self, tracker: OrbTracker):
+        super().__init__(tracker)
+        self.tracker = tracker
+        self.extractor = copy.copy(tracker.extractor)  # its adaptive FAST threshold is per session
+        self.extractor.reset()
+        self.store = MapStore()
+        self.segments: list[Segment] = []
+        self.segment: Segment | None = None
+        self.frame_segment: list[int] = []
+        self.counts = {"lost": 0, "relocalised": 0, "restarts": 0, "init_failed": 0, "lost_frames": []}
+        self.inliers: list[int] = []
+        self.features: list[int] = []
+        self.thresholds: list[int] = []
+        self.seconds = 0.0
+        self._why = ""
+        self._seen = (np.zeros(0, np.int64), np.zeros(0, np.int64), False)  # (point ids, keypoints, keyframe)
+
+    # -- the pose-stream protocol --------------------------------------------------------------
+    def _pose(self, index, frame):
+        start = time.perf_counter()
+        T_wc = self.track_frame(index, frame)
+        self.seconds += time.perf_counter() - start
+        return None if T_wc is None else torch.from_numpy(T_wc)
+
+    def _segments(self) -> list[int]:
+        return [s if T is not None else -1 for s, T in zip(self.frame_segment, self._poses)]
 
     def map_points(self):
-        """The map so far (also after `stream`): MapPoints of the living points."""
+        """The map so far: MapPoints of the living points."""
         return self.store.export()
 
     @property
@@ -120,12 +164,12 @@ class OrbTracker(PoseSource):
         """Frame indices of the keyframes so far."""
         return [kf.frame for seg in self.segments for kf in seg.keyframes]
 
-    def _finish(self, track: PoseTrack) -> None:
+    def _complete(self, track: PoseTrack) -> None:
         track.map_points = self.map_points()
         track.keyframes = self.keyframes
         track.keyframe_keypoints = {kf.frame: kf.uv for seg in self.segments for kf in seg.keyframes}
         n_obs = track.map_points.num_observations
-        info = self.counts
+        info = {**self.counts, "lost_frames": list(self.counts["lost_frames"])}
         info.update({
             "keyframes": len(track.keyframes), "map_points": len(track.map_points),
             "mean_observations": float(n_obs.mean()) if n_obs.size else 0.0,
@@ -141,31 +185,32 @@ class OrbTracker(PoseSource):
             log.warning("poses=orb: tracking was lost on %d frame(s) (no pose given); %d relocalised; %d segment(s)",
                         info["lost"], info["relocalised"], info["segments"])
 
-    # -- state -----------------------------------------------------------------------------------
-    def _reset(self) -> None:
-        self.store = MapStore()
-        self.segments: list[Segment] = []
-        self.segment: Segment | None = None
-        self.frame_segment: list[int] = []
-        self.counts = {"lost": 0, "relocalised": 0, "restarts": 0, "init_failed": 0, "lost_frames": []}
-        self.inliers: list[int] = []
-        self.features: list[int] = []
-        self.thresholds: list[int] = []
-        self.seconds = 0.0
-        self._why = ""
-        self.extractor.reset()
-
     def _start_segment(self, scene: str) -> None:
         self.segment = Segment(len(self.segments), scene)
         self.segments.append(self.segment)
 
+    def _observed(self, index: int, feats: FrameFeatures) -> FrameObservations:
+        """The frame's observations of the map points still alive (from what `track_frame` left in _seen)."""
+        ids, kps, keyframe = self._seen
+        alive = self.store.alive[ids]
+        ids, kps = ids[alive], kps[alive]
+        return FrameObservations(index, ids.astype(np.int64), kps.astype(np.int64), feats.uv[kps].astype(np.float32),
+                                 self.store.positions[ids].copy(), keyframe)
+
     # -- one frame ---------------------------------------------------------------------------------
     def track_frame(self, index: int, frame) -> np.ndarray | None:
-        """T_wc (4,4) of frame `index`, or None when it cannot be tracked."""
+        """T_wc (4,4) of frame `index`, or None when it cannot be tracked; sets `observations`."""
+        none = np.zeros(0, np.int64)
+        self._seen = (none, none, False)
         K = frame.K.numpy().astype(np.float64)
         depth = frame.depth[0].numpy()
         self._frame_size = (frame.height, frame.width)
-        feats = self.extractor(to_gray(frame.rgb), depth, self.min_depth, self.max_depth)
+        feats = self.extractor(to_gray(frame.rgb), depth, self.tracker.min_depth, self.tracker.max_depth)
+        T_wc = self._track_frame(index, frame, feats, K)
+        self.observations = self._observed(index, feats)
+        return T_wc
+
+    def _track_frame(self, index: int, frame, feats: FrameFeatures, K: np.ndarray) -> np.ndarray | None:
         self.features.append(len(feats))
         self.thresholds.append(feats.fast_threshold)
         seg = self.segment
@@ -190,7 +235,7 @@ class OrbTracker(PoseSource):
             self.counts["lost_frames"].append(index)
             seg.consecutive_lost += 1
             seg.T_cw_prev = None  # the velocity is stale: the next frame matches descriptors first
-            if seg.consecutive_lost >= self.max_lost:
+            if seg.consecutive_lost >= self.tracker.max_lost:
                 log.warning("poses=orb: lost for %d frames at frame %d; starting a new segment (new map)",
                             seg.consecutive_lost, index)
                 self.counts["restarts"] += 1
@@ -201,17 +246,18 @@ class OrbTracker(PoseSource):
         seg.T_cw_prev, seg.T_cw_last = (None if relocalised else seg.T_cw_last), T_cw
         seg.since_keyframe += 1
         T_wc = invert(T_cw)
+        self._seen = (ids, kps, False)
         if self._need_keyframe(seg, T_wc, ids.size):
             self._insert_keyframe(index, frame, feats, K, T_wc, ids, kps)
         return T_wc
 
     def _initialise(self, index: int, frame, feats: FrameFeatures) -> np.ndarray | None:
-        if int((feats.depth > 0).sum()) < self.min_init_points:
+        if int((feats.depth > 0).sum()) < self.tracker.min_init_points:
             self.counts["init_failed"] += 1
             self.counts["lost"] += 1
             self.counts["lost_frames"].append(index)
             return None
-        if self.anchor == "gt" and frame.T_wc is not None:
+        if self.tracker.anchor == "gt" and frame.T_wc is not None:
             T_wc = frame.T_wc.numpy().astype(np.float64)
         else:
             T_wc = np.eye(4)
@@ -229,8 +275,8 @@ class OrbTracker(PoseSource):
         -> (matched point ids, keypoint indices, ids of the points that project inside the image).
         """
         h, w = size
-        uv, z = project(T_cw, self.store.positions[ids], K)
-        inside = (z > self.min_depth) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+        uv, z = _project(T_cw, self.store.positions[ids], K)
+        inside = (z > self.tracker.min_depth) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
         ids, uv = ids[inside], uv[inside]
         if ids.size == 0 or len(feats) == 0:
             return np.zeros(0, np.int64), np.zeros(0, np.int64), ids
@@ -245,7 +291,7 @@ class OrbTracker(PoseSource):
         best = np.take_along_axis(d, order[:, :1], 1)[:, 0]
         second = np.take_along_axis(d, order[:, 1:2], 1)[:, 0] if k > 1 else np.full(len(ids), 999)
         kp = np.take_along_axis(cand_safe, order[:, :1], 1)[:, 0]
-        ok = (best <= self.max_hamming) & ((second >= 999) | (best < self.ratio * second))
+        ok = (best <= self.tracker.max_hamming) & ((second >= 999) | (best < self.tracker.ratio * second))
         point_ids, kp, best = ids[ok], kp[ok], best[ok]
         # one map point per keypoint: the closest descriptor wins
         order = np.lexsort((best, kp))
@@ -258,14 +304,14 @@ class OrbTracker(PoseSource):
         points = self.store.positions[ids]
         inv_sigma = 1.0 / self.extractor.sigma[np.clip(feats.octave[kps], 0, len(self.extractor.sigma) - 1)]
         depth = feats.depth[kps].astype(np.float64)
-        a, b = self.depth_sigma
+        a, b = self.tracker.depth_sigma
         inv_sigma_depth = 1.0 / (a + b * depth ** 2)
         return refine_pose(T_cw, points, feats.uv[kps].astype(np.float64), K, inv_sigma, depth, inv_sigma_depth)
 
     def _track(self, feats: FrameFeatures, K: np.ndarray, seg: Segment):
         """Motion-model prediction, projection search, PnP-RANSAC, refinement, tighter search, refinement."""
         none = (None, None, None)
-        if len(feats) < self.min_inliers or seg.local.size == 0:
+        if len(feats) < self.tracker.min_inliers or seg.local.size == 0:
             self._why = "too few keypoints"
             return none
         size = self._frame_size
@@ -275,11 +321,11 @@ class OrbTracker(PoseSource):
             ids, kps = self._descriptor_matches(feats, seg.local)
         else:
             T_pred = seg.T_cw_last @ invert(seg.T_cw_prev) @ seg.T_cw_last
-            ids, kps, _ = self._search(T_pred, seg.local, feats, tree, K, size, self.search_radius)
-            if ids.size < 2 * self.min_inliers:  # fast motion: search wider
-                ids, kps, _ = self._search(T_pred, seg.local, feats, tree, K, size, 2.5 * self.search_radius)
-        T_cw, mask = pnp_ransac(self.store.positions[ids], feats.uv[kps], K, T_pred, self.ransac_threshold,
-                                self.ransac_iterations, min_inliers=self.min_inliers // 2)
+            ids, kps, _ = self._search(T_pred, seg.local, feats, tree, K, size, self.tracker.search_radius)
+            if ids.size < 2 * self.tracker.min_inliers:  # fast motion: search wider
+                ids, kps, _ = self._search(T_pred, seg.local, feats, tree, K, size, 2.5 * self.tracker.search_radius)
+        T_cw, mask = pnp_ransac(self.store.positions[ids], feats.uv[kps], K, T_pred, self.tracker.ransac_threshold,
+                                self.tracker.ransac_iterations, min_inliers=self.tracker.min_inliers // 2)
         if T_cw is None:
             self._why = f"PnP-RANSAC failed on {ids.size} matches"
             return none
@@ -287,12 +333,12 @@ class OrbTracker(PoseSource):
         return self._finish_pose(T_cw, feats, tree, K, seg.local)
 
     def _finish_pose(self, T_cw, feats, tree, K, local):
-        ids, kps, visible = self._search(T_cw, local, feats, tree, K, self._frame_size, self.refine_radius)
-        if ids.size < self.min_inliers:
+        ids, kps, visible = self._search(T_cw, local, feats, tree, K, self._frame_size, self.tracker.refine_radius)
+        if ids.size < self.tracker.min_inliers:
             self._why = f"{ids.size} matches after the first pose"
             return None, None, None
         T_cw, inl, _ = self._refine(T_cw, ids, kps, feats, K)
-        if int(inl.sum()) < self.min_inliers:
+        if int(inl.sum()) < self.tracker.min_inliers:
             self._why = f"{int(inl.sum())} inliers of {ids.size} matches"
             return None, None, None
         self.store.visible[visible] += 1
@@ -306,7 +352,7 @@ class OrbTracker(PoseSource):
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
         pairs = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(feats.descriptors, self.store.descriptors[candidates], k=2)
         good = [(m[0].queryIdx, m[0].trainIdx) for m in pairs
-                if len(m) == 2 and m[0].distance <= self.max_hamming and m[0].distance < 0.75 * m[1].distance]
+                if len(m) == 2 and m[0].distance <= self.tracker.max_hamming and m[0].distance < 0.75 * m[1].distance]
         if not good:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
         good = np.array(good, dtype=np.int64)
@@ -316,26 +362,26 @@ class OrbTracker(PoseSource):
         """Descriptor matching of the whole frame to the segment's map points, PnP-RANSAC without a prior."""
         none = (None, None, None)
         candidates = np.nonzero(self.store.alive[: self.store.n] & (self.store.segment[: self.store.n] == seg.index))[0]
-        if candidates.size < self.relocalise_min_inliers or len(feats) < self.relocalise_min_inliers:
+        if candidates.size < self.tracker.relocalise_min_inliers or len(feats) < self.tracker.relocalise_min_inliers:
             return none
         ids, kps = self._descriptor_matches(feats, candidates)
-        if ids.size < self.relocalise_min_inliers:
+        if ids.size < self.tracker.relocalise_min_inliers:
             return none
-        T_cw, mask = pnp_ransac(self.store.positions[ids], feats.uv[kps], K, None, self.ransac_threshold,
-                                300, 0.999, self.relocalise_min_inliers)
+        T_cw, mask = pnp_ransac(self.store.positions[ids], feats.uv[kps], K, None, self.tracker.ransac_threshold,
+                                300, 0.999, self.tracker.relocalise_min_inliers)
         if T_cw is None:
             return none
         T_cw, inl, _ = self._refine(T_cw, ids[mask], kps[mask], feats, K)
-        if int(inl.sum()) < self.relocalise_min_inliers:
+        if int(inl.sum()) < self.tracker.relocalise_min_inliers:
             return none
         # the local map around the keyframes that see most of the inliers
         hits = [np.isin(kf.points, ids[mask][inl]).sum() for kf in seg.keyframes]
-        best = np.argsort(hits)[::-1][: self.local_keyframes]
+        best = np.argsort(hits)[::-1][: self.tracker.local_keyframes]
         local = np.unique(np.concatenate([seg.keyframes[k].points for k in best]))
         local = local[self.store.alive[local]]
         tree = cKDTree(feats.uv)
         out = self._finish_pose(T_cw, feats, tree, K, local)
-        if out[0] is None or out[1].size < self.relocalise_min_inliers:
+        if out[0] is None or out[1].size < self.tracker.relocalise_min_inliers:
             return none
         seg.local = local
         return out
@@ -343,15 +389,16 @@ class OrbTracker(PoseSource):
     # -- keyframes and map points --------------------------------------------------------------------
     def _need_keyframe(self, seg: Segment, T_wc: np.ndarray, tracked: int) -> bool:
         last = seg.keyframes[-1]
-        if seg.since_keyframe >= self.keyframe_max_gap:
+        if seg.since_keyframe >= self.tracker.keyframe_max_gap:
             return True
         if last.reference is None:
             last.reference = tracked
-        if tracked < self.keyframe_ratio * last.reference:
+        if tracked < self.tracker.keyframe_ratio * last.reference:
             return True
         rel = invert(last.T_wc) @ T_wc
-        angle = math.acos(max(-1.0, min(1.0, (np.trace(rel[:3, :3]) - 1) / 2)))
-        return float(np.linalg.norm(rel[:3, 3])) > self.keyframe_translation or angle > self.keyframe_rotation
+        angle = float(rotation_angle(torch.from_numpy(rel[:3, :3])))
+        cfg = self.tracker
+        return float(np.linalg.norm(rel[:3, 3])) > cfg.keyframe_translation or angle > cfg.keyframe_rotation
 
     def _insert_keyframe(self, index: int, frame, feats: FrameFeatures, K: np.ndarray, T_wc: np.ndarray,
                          ids: np.ndarray, kps: np.ndarray) -> None:
@@ -359,7 +406,7 @@ class OrbTracker(PoseSource):
         seg = self.segment
         store = self.store
         ordinal = len(seg.keyframes)
-        a, b = self.depth_sigma
+        a, b = self.tracker.depth_sigma
         # tracked points: a new observation, the newest descriptor, and the depth fused into the position
         store.observe(ids, index, kps, feats.uv[kps])
         store.descriptors[ids] = feats.descriptors[kps]
@@ -378,9 +425,10 @@ class OrbTracker(PoseSource):
                             self._colors(rgb, feats.uv[new_kps]))
         store.observe(new_ids, index, new_kps, feats.uv[new_kps])
         seg.keyframes.append(Keyframe(index, T_wc, np.concatenate([ids, new_ids]), feats.uv.copy()))
+        self._seen = (seg.keyframes[-1].points, np.concatenate([kps, new_kps]), True)
         seg.since_keyframe = 0
         self._cull(seg, ordinal)
-        recent = seg.keyframes[-self.local_keyframes:]
+        recent = seg.keyframes[-self.tracker.local_keyframes:]
         local = np.unique(np.concatenate([kf.points for kf in recent]))
         seg.local = local[store.alive[local]]
 
@@ -405,7 +453,7 @@ class OrbTracker(PoseSource):
         mine = (store.segment[:n] == seg.index) & store.alive[:n]
         recent = mine & (store.created[:n] < ordinal) & (store.created[:n] >= ordinal - 3)
         ratio = store.found[:n] / np.maximum(store.visible[:n], 1)
-        bad = recent & ((ratio < self.cull_min_found_ratio) |
-                        ((store.created[:n] <= ordinal - 2) & (store.n_obs[:n] < self.cull_min_observations)))
+        bad = recent & ((ratio < self.tracker.cull_min_found_ratio) |
+                        ((store.created[:n] <= ordinal - 2) & (store.n_obs[:n] < self.tracker.cull_min_observations)))
         store.kill(np.nonzero(bad)[0])
 

@@ -25,21 +25,37 @@ def from_rvec_tvec(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
     return T
 
 
+def hat(w: np.ndarray) -> np.ndarray:
+    """Vector (3,) -> skew-symmetric matrix (3,3) with hat(w) @ x = w x x."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+SMALL_ANGLE = 1e-4  # below this rotation angle (rad) the coefficients use their Taylor series
+
+
 def se3_exp(xi: np.ndarray) -> np.ndarray:
-    """Twist (6,) = (rotation vector, translation) -> (4,4); the translation part is applied as is (small steps)."""
+    """Exact SE(3) exponential: twist (6,) = (rotation vector w, translation rho) -> (4,4) [[R, V rho], [0, 1]].
+
+    R = I + A W + B W^2 (Rodrigues), V = I + B W + C W^2 (the left Jacobian of SO(3)), W = hat(w), theta = |w|,
+    A = sin(theta)/theta, B = (1 - cos(theta))/theta^2, C = (theta - sin(theta))/theta^3; below SMALL_ANGLE
+    their series to theta^2 (error < theta^4 / 120).
+    """
+    xi = np.asarray(xi, np.float64).reshape(6)
+    w, rho = xi[:3], xi[3:]
+    theta2 = float(w @ w)
+    theta = np.sqrt(theta2)
+    if theta < SMALL_ANGLE:
+        A, B, C = 1.0 - theta2 / 6.0, 0.5 - theta2 / 24.0, 1.0 / 6.0 - theta2 / 120.0
+    else:
+        A = np.sin(theta) / theta
+        B = 2.0 * np.sin(theta / 2) ** 2 / theta2  # (1 - cos) / theta^2 without the cancellation
+        C = (theta - np.sin(theta)) / (theta2 * theta)
+    W = hat(w)
+    W2 = W @ W
     T = np.eye(4)
-    T[:3, :3] = cv2.Rodrigues(xi[:3].reshape(3, 1))[0]
-    T[:3, 3] = xi[3:]
+    T[:3, :3] = np.eye(3) + A * W + B * W2
+    T[:3, 3] = (np.eye(3) + B * W + C * W2) @ rho
     return T
-
-
-def project(T_cw: np.ndarray, points_w: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World points (M,3) -> pixels (M,2) and camera depth z (M,)."""
-    p = points_w @ T_cw[:3, :3].T + T_cw[:3, 3]
-    z = p[:, 2]
-    safe = np.where(np.abs(z) > 1e-9, z, 1e-9)
-    uv = np.stack([K[0, 0] * p[:, 0] / safe + K[0, 2], K[1, 1] * p[:, 1] / safe + K[1, 2]], axis=1)
-    return uv, z
 
 
 def pnp_ransac(points_w: np.ndarray, uv: np.ndarray, K: np.ndarray, T_cw_guess: np.ndarray | None = None,

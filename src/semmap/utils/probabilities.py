@@ -1,8 +1,38 @@
-"""Pure functions of per-class probability vectors shared by mapping and evaluation."""
+"""Pure functions of per-class probability vectors shared by mapping, label sources and evaluation."""
 
 from __future__ import annotations
 
+import torch
 from torch import Tensor
+
+from semmap.errors import SemmapError
+
+
+class ProbabilityError(SemmapError, ValueError):
+    """Probabilities that are not (N,C) non-negative rows summing to one."""
+
+
+def check_probabilities(probs: Tensor, dim: int = -1, atol: float = 1e-3, what: str = "probabilities") -> Tensor:
+    """Refuse non-finite, negative or unnormalised probabilities along dim; returns probs unchanged."""
+    if not torch.is_floating_point(probs):
+        raise ProbabilityError(f"{what} must be floating point, got {probs.dtype}")
+    if probs.numel() == 0:
+        return probs
+    if not bool(torch.isfinite(probs).all()):
+        raise ProbabilityError(f"{what} hold NaN or infinite values")
+    if float(probs.min()) < -1e-6:
+        raise ProbabilityError(f"{what} hold negative values (min {float(probs.min()):.3g})")
+    sums = probs.sum(dim=dim, dtype=torch.float32)
+    worst = float((sums - 1).abs().max())
+    if worst > atol:
+        raise ProbabilityError(f"{what} do not sum to one over classes (worst row sums to "
+                               f"{float(sums.flatten()[(sums - 1).abs().flatten().argmax()]):.4f})")
+    return probs
+
+
+def one_hot(labels: Tensor, num_classes: int) -> Tensor:
+    """Class ids (...) -> float32 one-hot (...,C)."""
+    return torch.nn.functional.one_hot(labels.clamp(0, num_classes - 1), num_classes).to(torch.float32)
 
 
 def predicted_labels(probs: Tensor, dim: int = -1) -> Tensor:

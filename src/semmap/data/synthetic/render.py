@@ -9,6 +9,7 @@ import torch
 from torch import Tensor
 
 from semmap.data.synthetic.layout import PATTERN, RAW, Room
+from semmap.geometry.projection import pixel_rays, project_points
 from semmap.types import Intrinsics
 
 NEAR = 0.05  # metres: surfaces closer than this to the camera are not hit
@@ -53,9 +54,8 @@ class SceneArrays:
 
 def camera_rays(K: Intrinsics, R_wc: Tensor) -> Tensor:
     """World-frame ray directions (H,W,3) scaled so that t along them is the camera z-depth."""
-    v, u = torch.meshgrid(torch.arange(K.height, dtype=torch.float32), torch.arange(K.width, dtype=torch.float32),
-                          indexing="ij")
-    d_c = torch.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, torch.ones_like(u)], dim=-1)
+    xy = pixel_rays(K.K, K.height, K.width, dtype=torch.float32)
+    d_c = torch.cat([xy, torch.ones_like(xy[..., :1])], dim=-1)
     return d_c @ R_wc.T
 
 
@@ -76,7 +76,7 @@ def cast(scene: SceneArrays, K: Intrinsics, T_wc: Tensor) -> tuple[Tensor, Tenso
     # wall (axis 0 or 1) -> M, floor (z, looking down) -> M+1, ceiling -> M+2
     best_surface = torch.where(best_axis < 2, M, torch.where(d_safe[..., 2] < 0, M + 1, M + 2))
     corners_sel = torch.tensor([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], dtype=torch.float32)
-    H, W = K.height, K.width
+    H, W, K_matrix = K.height, K.width, K.K
     for m in range(M):
         lo, hi = scene.lo[m], scene.hi[m]
         corners = lo + corners_sel * (hi - lo)
@@ -85,8 +85,8 @@ def cast(scene: SceneArrays, K: Intrinsics, T_wc: Tensor) -> tuple[Tensor, Tenso
         if bool((z <= NEAR).all()):
             continue
         if bool((z > NEAR).all()):
-            u = c_cam[:, 0] / z * K.fx + K.cx
-            v = c_cam[:, 1] / z * K.fy + K.cy
+            uv, _ = project_points(c_cam, K_matrix)
+            u, v = uv[:, 0], uv[:, 1]
             u0, u1 = max(int(u.min().floor()), 0), min(int(u.max().ceil()) + 1, W)
             v0, v1 = max(int(v.min().floor()), 0), min(int(v.max().ceil()) + 1, H)
             if u0 >= u1 or v0 >= v1:

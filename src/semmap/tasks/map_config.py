@@ -1,0 +1,81 @@
+"""task=maps' settings: the maps the config asks for (report key -> builder config), scenes, numeric checks."""
+
+from __future__ import annotations
+
+from omegaconf import DictConfig, OmegaConf
+
+from semmap.errors import ConfigError
+from semmap.tasks.splits import split_scenes
+
+
+def map_configs(cfg_map: DictConfig) -> dict[str, DictConfig]:
+    """Report key -> the config that builds that map (instantiated once per scene).
+
+    map.methods names entries of map.builders: a builder with a `resolution` key is built at every size of
+    map.resolutions under the key <method>_<size> (bayes_0.02); the others under their name. map.extra adds a
+    user's own maps by config alone (+map.extra.mine._target_=pkg.module.MyMap), under their own keys.
+    """
+    builders = cfg_map.builders
+    resolutions = [float(r) for r in cfg_map.resolutions]
+    configs: dict[str, DictConfig] = {}
+    for method in cfg_map.methods:
+        if method not in builders:
+            raise ConfigError(f"map.methods: unknown method {method!r}; known: {', '.join(builders)} "
+                              "(or add your own map under map.extra)")
+        node = builders[method]
+        if "resolution" not in node:
+            configs[method] = node
+            continue
+        if not resolutions:
+            raise ConfigError(f"map.methods has {method} but map.resolutions is empty")
+        for r in resolutions:
+            if not r > 0:
+                raise ConfigError(f"map.resolutions must be positive, got {r}")
+            configs[f"{method}_{r:g}"] = OmegaConf.merge(node, {"resolution": r})
+    for key, node in (cfg_map.get("extra") or {}).items():
+        if not OmegaConf.is_dict(node) or "_target_" not in node:
+            raise ConfigError(f"map.extra.{key} must be a config with a _target_ (the map's class), got {node!r}")
+        configs[str(key)] = node
+    if not configs:
+        raise ConfigError("map.methods is empty and map.extra adds no map: there is nothing to build")
+    return configs
+
+
+def choose_scenes(cfg_task: DictConfig, dataset, label_source) -> list[str]:
+    """task.scenes, or the checkpoint's train/val/test scenes (task.split, labels=segmenter), or every scene."""
+    if not cfg_task.get("scenes"):
+        return split_scenes(cfg_task.get("split"), getattr(label_source, "meta", None), dataset,
+                            checkpoint=getattr(label_source, "ckpt_path", None))
+    scenes = list(cfg_task.scenes)
+    missing = [s for s in scenes if s not in dataset.scenes]
+    if missing:
+        raise ConfigError(f"scene(s) {missing} are not in data={dataset.__class__.__name__} (scenes: {dataset.scenes})")
+    return scenes
+
+
+NUMBERS = {"map": ("rescale", "crop", "skip", "keyframe_every", "min_depth", "max_depth", "max_range", "max_jump_m",
+                   "max_jump_deg"),
+           "task": ("inference_eval_frames", "heldout_frames", "gt_voxel", "gt_every", "match_radius", "point_voxel")}
+MAY_BE_NULL = {"task.inference_eval_frames", "task.heldout_frames", "task.threads"}
+
+
+def check_numbers(cfg: DictConfig) -> None:
+    """Refuse non-numeric values of the task's numeric keys up front, naming the key."""
+    def check(name: str, value) -> None:
+        if value is None and name in MAY_BE_NULL:
+            return
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            try:
+                float(value)
+            except (TypeError, ValueError):
+                raise ConfigError(f"{name} must be a number, got {value!r}") from None
+
+    for group, keys in NUMBERS.items():
+        for key in keys:
+            if key in cfg[group]:
+                check(f"{group}.{key}", cfg[group][key])
+    resolutions = cfg.map.resolutions
+    if not OmegaConf.is_list(resolutions) or not len(resolutions):
+        raise ConfigError(f"map.resolutions must be a list of sizes in metres, got {resolutions!r}")
+    for r in resolutions:
+        check("map.resolutions", r)
