@@ -127,3 +127,9 @@ def test_a_config_that_builds_across_the_layers_is_caught():
 def test_entry_points_only_run_tasks():
     for script in ("train.py", "evaluate.py"):
         assert semmap_imports(REPO / script) <= {"tasks"}, script
+
+
+def test_tests_mirror_the_package():
+    folders = {p.name for p in (REPO / "tests").iterdir() if p.is_dir() and not p.name.startswith((".", "__"))}
+    assert folders and all((SRC / name).is_dir() for name in folders), sorted(folders)
+    assert not sorted(p.name for p in (REPO / "tests").glob("test_*.py") if p.stem not in ("test_layers", "test_configs"))

@@ -10,29 +10,15 @@ from semmap.data.nyu import NYUDataset
 from semmap.data.replica import ReplicaDataset
 from semmap.data.scannet import ScanNetDataset, read_label_tsv
 from semmap.data.tum import TUMDataset
-from semmap.geometry.projection import project_points, transform_points, unproject_depth
-from semmap.geometry.se3 import invert, is_rigid
+from semmap.geometry.se3 import is_rigid
 
 from conftest import shared_path
+from helpers import reprojection_residual
 
 
 def depth_range(frame):
     valid = frame.depth[frame.depth > 0]
     return float(valid.min()), float(valid.max())
-
-
-def reprojection_residual(src, dst) -> np.ndarray:
-    """|depth difference| (m) of src's points seen in dst where both have depth."""
-    points_c = unproject_depth(src.depth[0].double(), src.K).reshape(-1, 3)
-    points_c = points_c[points_c[:, 2] > 0]
-    points_w = transform_points(src.T_wc, points_c)
-    in_dst = transform_points(invert(dst.T_wc), points_w)
-    uv, z = project_points(in_dst, dst.K)
-    u, v = uv[:, 0].round().long(), uv[:, 1].round().long()
-    ok = (z > 0) & (u >= 0) & (u < dst.width) & (v >= 0) & (v < dst.height)
-    measured = dst.depth[0].double()[v[ok], u[ok]]
-    has = measured > 0
-    return (measured[has] - z[ok][has]).abs().numpy()
 
 
 def test_seven_scenes_frames(seven_scenes):

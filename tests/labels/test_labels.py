@@ -192,7 +192,7 @@ def test_segment_runs_the_network_over_the_chosen_frames_in_order(net, synthetic
 def test_the_segmenter_config_builds_the_source(ckpt, tmp_path):
     from hydra.utils import instantiate
 
-    from test_train import compose_cfg
+    from helpers import compose_cfg
 
     cfg = compose_cfg("evaluate", ["task=maps", "labels=segmenter", f"ckpt_path={ckpt}"], tmp_path)
     source = instantiate(cfg.labels.source)

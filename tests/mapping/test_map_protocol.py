@@ -4,12 +4,11 @@ through render; shared work is computed once and charged to every map that uses 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import pytest
 import torch
 
-from semmap.mapping.protocol import MapElements, Rendering, SemanticMap
+from semmap.mapping.protocol import SemanticMap
 from semmap.mapping.single_view import SingleViewMap
 from semmap.mapping.voxel_map import VoxelMap
 from semmap.mapping.fusion import BayesFusion, MaxFusion
@@ -18,37 +17,9 @@ from semmap.observation import Observation
 from semmap.pipeline import BuildStats, View, build_maps, score_maps
 from semmap.types import RGBDFrame
 
+from helpers import MajorityMap
+
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
-
-
-class MajorityMap:
-    """A map without elements: it remembers the most frequent predicted class and shows it at every pixel."""
-
-    name = "majority"
-
-    def __init__(self, num_classes: int = 21):
-        self.votes = torch.zeros(num_classes, dtype=torch.int64)
-
-    def integrate(self, obs: Observation) -> None:
-        labels = obs.probs[1:].argmax(dim=0) + 1
-        self.votes += torch.bincount(labels[obs.labelled], minlength=self.votes.numel())
-
-    def render(self, K, T_wc, height, width, probabilities=True) -> Rendering:
-        winner = int(self.votes[1:].argmax()) + 1
-        return Rendering(torch.full((height, width), winner, dtype=torch.int64))
-
-    def elements(self) -> MapElements:
-        empty = torch.empty(0, 3)
-        return MapElements(empty, torch.empty(0, dtype=torch.int64), torch.empty(0), empty)
-
-    def nbytes(self) -> int:
-        return self.votes.numel() * self.votes.element_size()
-
-    def export(self, folder: Path, name: str) -> list[Path]:
-        path = Path(folder) / f"{name}.txt"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(" ".join(str(v) for v in self.votes.tolist()) + "\n")
-        return [path]
 
 
 def frame(label: torch.Tensor, depth: float = 2.0) -> RGBDFrame:

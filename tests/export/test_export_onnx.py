@@ -86,7 +86,7 @@ def test_export_task_refuses_a_checkpoint_of_another_class_count(tmp_path):
     from semmap.errors import DataError
     from semmap.models import save_segmenter
     from semmap.tasks import export_onnx
-    from test_train import compose_cfg
+    from helpers import compose_cfg
 
     path = save_segmenter(mobilenet_rgbd(width_mult=0.25, num_classes=14), tmp_path / "c14.ckpt", max_depth=10.0)
     cfg = compose_cfg("evaluate", ["task=export_onnx", f"ckpt_path={path}", "task.frames=0"], tmp_path)

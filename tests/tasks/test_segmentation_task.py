@@ -13,7 +13,7 @@ from semmap.tasks.search import loguniform, summarize
 from semmap.tasks.segmentation import evaluate_frames, select_split
 
 from conftest import SYNTHETIC_OVERRIDE
-from test_train import compose_cfg, run_cli
+from helpers import compose_cfg, run_cli
 
 
 class Frames:

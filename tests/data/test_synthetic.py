@@ -10,7 +10,7 @@ from semmap.data.synthetic import SyntheticScenes, generate_scenes
 from semmap.errors import ConfigError
 from semmap.geometry.se3 import is_rigid
 
-from test_data_real import reprojection_residual
+from helpers import reprojection_residual
 
 
 def test_written_in_scannet_layout_and_read_back(synthetic):

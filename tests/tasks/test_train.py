@@ -2,36 +2,21 @@
 
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
 from conftest import SYNTHETIC_OVERRIDE
+from helpers import compose_cfg, run_cli
 from semmap.classes import NUM_CLASSES
 from semmap.errors import ConfigError, DataError
 from semmap.lit.losses import inverse_frequency_weights, weighted_cross_entropy
 from semmap.models import load_segmenter, mobilenet_rgbd
-from semmap.tasks.search import register_resolvers
 
-REPO = Path(__file__).resolve().parents[1]
-CONFIGS = str(REPO / "configs")
 # Small and quick: every 3rd frame (20 per scene), frames at 120x160, 96x96 crops, batch 8.
 SMALL = [SYNTHETIC_OVERRIDE, "data.every_n=3", "data.image_size=[120,160]", "datamodule.crop_size=[96,96]", "datamodule.num_workers=0",
          "module.log_images=2", "trainer.enable_progress_bar=false"]
-
-
-def compose_cfg(config: str, overrides: list[str], output_dir: Path):
-    register_resolvers()
-    with initialize_config_dir(CONFIGS, version_base="1.3"):
-        cfg = compose(config, overrides=[*overrides, f"output_dir={output_dir}"])
-    OmegaConf.resolve(cfg)
-    return cfg
 
 
 def train(overrides: list[str], output_dir: Path) -> dict:
@@ -199,12 +184,6 @@ def test_module_refuses_another_class_count():
         SegmentationModule(mobilenet_rgbd(num_classes=14), torch.optim.Adam, num_classes=14)
     with pytest.raises(ConfigError, match="predicts 14 classes"):
         SegmentationModule(mobilenet_rgbd(num_classes=14), torch.optim.Adam)
-
-
-def run_cli(script: str, args: list[str], timeout: int = 600) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
-    return subprocess.run([sys.executable, str(REPO / script), *args], cwd=REPO, env=env, capture_output=True,
-                          text=True, timeout=timeout)
 
 
 @pytest.mark.slow

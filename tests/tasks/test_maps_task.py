@@ -142,10 +142,10 @@ def test_cli_report_with_orb_poses_and_multi_view(tmp_path):
 
 @pytest.mark.slow
 def test_a_users_map_joins_by_config_alone(scene, tmp_path):
-    """A map class written in a test (test_map_protocol.MajorityMap: no elements, it renders its most frequent
+    """A map class written in a test (helpers.MajorityMap: no elements, it renders its most frequent
     class everywhere) is built by +map.extra, scored through render, exported, and reported like the others."""
     report = build(scene, tmp_path, "labels=gt", "poses=gt", "map.methods=[single_view]", "map.keyframe_every=10",
-                   "+map.extra.mine._target_=test_map_protocol.MajorityMap", "task.inference_eval_frames=3",
+                   "+map.extra.mine._target_=helpers.MajorityMap", "task.inference_eval_frames=3",
                    "task.heldout_frames=3", "task.gt_every=8")
     mine, single = report["methods"]["mine"], report["methods"]["single_view"]
     assert set(single) - set(mine) == {"points"}  # every key but the single-view map's own point count

@@ -1,0 +1,81 @@
+"""Helpers shared by several test modules: composing the shipped configs, running the entry points, checking
+depth reprojection, and a tiny map of the map protocol written here (it joins task=maps by config alone)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from conftest import REPO
+from semmap.geometry.projection import project_points, transform_points, unproject_depth
+from semmap.geometry.se3 import invert
+from semmap.mapping.protocol import MapElements, Rendering
+from semmap.observation import Observation
+from semmap.tasks.search import register_resolvers
+
+CONFIGS = str(REPO / "configs")
+
+
+def compose_cfg(config: str, overrides: list[str], output_dir: Path):
+    register_resolvers()
+    with initialize_config_dir(CONFIGS, version_base="1.3"):
+        cfg = compose(config, overrides=[*overrides, f"output_dir={output_dir}"])
+    OmegaConf.resolve(cfg)
+    return cfg
+
+
+def run_cli(script: str, args: list[str], timeout: int = 600) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    return subprocess.run([sys.executable, str(REPO / script), *args], cwd=REPO, env=env, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def reprojection_residual(src, dst) -> np.ndarray:
+    """|depth difference| (m) of src's points seen in dst where both have depth."""
+    points_c = unproject_depth(src.depth[0].double(), src.K).reshape(-1, 3)
+    points_c = points_c[points_c[:, 2] > 0]
+    points_w = transform_points(src.T_wc, points_c)
+    in_dst = transform_points(invert(dst.T_wc), points_w)
+    uv, z = project_points(in_dst, dst.K)
+    u, v = uv[:, 0].round().long(), uv[:, 1].round().long()
+    ok = (z > 0) & (u >= 0) & (u < dst.width) & (v >= 0) & (v < dst.height)
+    measured = dst.depth[0].double()[v[ok], u[ok]]
+    has = measured > 0
+    return (measured[has] - z[ok][has]).abs().numpy()
+
+
+class MajorityMap:
+    """A map without elements: it remembers the most frequent predicted class and shows it at every pixel."""
+
+    name = "majority"
+
+    def __init__(self, num_classes: int = 21):
+        self.votes = torch.zeros(num_classes, dtype=torch.int64)
+
+    def integrate(self, obs: Observation) -> None:
+        labels = obs.probs[1:].argmax(dim=0) + 1
+        self.votes += torch.bincount(labels[obs.labelled], minlength=self.votes.numel())
+
+    def render(self, K, T_wc, height, width, probabilities=True) -> Rendering:
+        winner = int(self.votes[1:].argmax()) + 1
+        return Rendering(torch.full((height, width), winner, dtype=torch.int64))
+
+    def elements(self) -> MapElements:
+        empty = torch.empty(0, 3)
+        return MapElements(empty, torch.empty(0, dtype=torch.int64), torch.empty(0), empty)
+
+    def nbytes(self) -> int:
+        return self.votes.numel() * self.votes.element_size()
+
+    def export(self, folder: Path, name: str) -> list[Path]:
+        path = Path(folder) / f"{name}.txt"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(" ".join(str(v) for v in self.votes.tolist()) + "\n")
+        return [path]
