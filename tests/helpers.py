@@ -79,3 +79,23 @@ class MajorityMap:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(" ".join(str(v) for v in self.votes.tolist()) + "\n")
         return [path]
+
+
+class Frames:
+    """Some frames of a dataset, with their records (for the file named in errors); the frame at position
+    `corrupt` gets a NaN depth at `pixel` (row, column)."""
+
+    def __init__(self, dataset, indices, corrupt=None, pixel=(3, 3)):
+        self.dataset, self.indices, self.corrupt, self.pixel = dataset, list(indices), corrupt, pixel
+        self.records = [dataset.records[i] for i in self.indices]
+
+    def __len__(self):
+        return len(self.indices)
+
+    def __getitem__(self, i):
+        frame = self.dataset[self.indices[i]]
+        if i == self.corrupt:
+            depth = frame.depth.clone()
+            depth[0, self.pixel[0], self.pixel[1]] = float("nan")
+            frame = frame.with_(depth=depth)
+        return frame

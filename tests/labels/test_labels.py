@@ -16,6 +16,8 @@ from semmap.models.inference import feature_channels, predict_logits_and_feature
 from semmap.types import Intrinsics, LabelPrediction, RGBDFrame
 from semmap.utils.probabilities import check_probabilities
 
+from helpers import Frames
+
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
@@ -152,25 +154,6 @@ def test_segmenter_labels_refine_only_with_crf_iterations(net, ckpt):
     pred = SegmenterLabels(str(ckpt), refine, iterations=2)(frame)
     assert calls == [((21, 48, 64), np.uint8, (48, 64, 3))]
     assert torch.equal(pred.probs, torch.full((21, 48, 64), 1 / 21)) and pred.features is None
-
-
-class Frames:
-    """A few frames with records (for the file named in errors), one with NaN depth when `corrupt` is given."""
-
-    def __init__(self, dataset, indices, corrupt=None):
-        self.dataset, self.indices, self.corrupt = dataset, list(indices), corrupt
-        self.records = [dataset.records[i] for i in self.indices]
-
-    def __len__(self):
-        return len(self.indices)
-
-    def __getitem__(self, i):
-        frame = self.dataset[self.indices[i]]
-        if i == self.corrupt:
-            depth = frame.depth.clone()
-            depth[0, 3, 3] = float("nan")
-            frame = frame.with_(depth=depth)
-        return frame
 
 
 def test_segment_runs_the_network_over_the_chosen_frames_in_order(net, synthetic):

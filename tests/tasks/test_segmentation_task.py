@@ -13,26 +13,7 @@ from semmap.tasks.search import loguniform, summarize
 from semmap.tasks.segmentation import evaluate_frames, select_split
 
 from conftest import SYNTHETIC_OVERRIDE
-from helpers import compose_cfg, run_cli
-
-
-class Frames:
-    """A few frames of a real dataset, optionally with one frame's depth corrupted."""
-
-    def __init__(self, dataset, indices, corrupt=None):
-        self.dataset, self.indices, self.corrupt = dataset, list(indices), corrupt
-        self.records = [dataset.records[i] for i in self.indices]
-
-    def __len__(self):
-        return len(self.indices)
-
-    def __getitem__(self, i):
-        frame = self.dataset[self.indices[i]]
-        if i == self.corrupt:
-            depth = frame.depth.clone()
-            depth[0, 10, 10] = float("nan")
-            frame = frame.with_(depth=depth)
-        return frame
+from helpers import Frames, compose_cfg, run_cli
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +46,7 @@ def test_refine_seam_scores_network_and_refined_labels(net, synthetic):
 
 def test_non_finite_depth_and_unlabelled_frames_are_clear_errors(net, synthetic, seven_scenes):
     with pytest.raises(DataError, match=r"scene0000_00.*depth.*non-finite"):
-        evaluate_frames(net, Frames(synthetic, [0, 1], corrupt=1), max_depth=10.0, progress=False)
+        evaluate_frames(net, Frames(synthetic, [0, 1], corrupt=1, pixel=(10, 10)), max_depth=10.0, progress=False)
     with pytest.raises(DataError, match="has no labels"):
         evaluate_frames(net, Frames(seven_scenes, [0]), max_depth=10.0, progress=False)
 

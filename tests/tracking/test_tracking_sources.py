@@ -98,7 +98,8 @@ def test_sim3_alignment_recovers_a_scaled_monocular_trajectory(tmp_path, seven_s
     path = write_tum(tmp_path / "KeyFrameTrajectory.txt", Trajectory(traj.timestamps, est))
     source = TrajectoryFilePoses(str(path), align="sim3")
     track = source.run(seven_scenes)
-    assert source.alignment["data"]["s"] == pytest.approx(s, rel=1e-7)
+    assert track.info["alignment"]["data"]["s"] == pytest.approx(s, rel=1e-7)
+    assert list(source.run(seven_scenes).info["alignment"]) == ["data"]  # each run reports its own scenes only
     for i in range(0, 50, 7):
         assert torch.allclose(track.T_wc[i], traj.T_wc[i], atol=1e-6)
     assert torch.allclose(track.trajectory().positions, gt_track.trajectory().positions, atol=1e-6)

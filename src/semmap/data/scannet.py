@@ -9,11 +9,13 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import torch
 
 from semmap.classes import nyu40_to_class_lut
 from semmap.data.base import (FrameRecord, RGBDDataset, make_frame, natural_key, pose_is_valid, read_scene_list,
                               select_scene_dirs, subsample)
 from semmap.errors import DataError
+from semmap.geometry.projection import pixel_rays
 from semmap.types import Intrinsics
 from semmap.utils.io import read_label_png, read_matrix, read_rgb, read_uint16_png, require_dir
 
@@ -67,9 +69,9 @@ def apply_lut(raw: np.ndarray, lut: np.ndarray) -> np.ndarray:
 
 def registration_maps(K_from: Intrinsics, K_to: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
     """For each pixel of camera K_to, where the same ray lands in camera K_from (co-located cameras)."""
-    u, v = np.meshgrid(np.arange(K_to.width, dtype=np.float32), np.arange(K_to.height, dtype=np.float32))
-    map_x = (u - K_to.cx) / K_to.fx * K_from.fx + K_from.cx
-    map_y = (v - K_to.cy) / K_to.fy * K_from.fy + K_from.cy
+    rays = pixel_rays(K_to.K, K_to.height, K_to.width, dtype=torch.float32).numpy()  # (H,W,2) x/z, y/z
+    map_x = rays[..., 0] * np.float32(K_from.fx) + np.float32(K_from.cx)
+    map_y = rays[..., 1] * np.float32(K_from.fy) + np.float32(K_from.cy)
     return map_x.astype(np.float32), map_y.astype(np.float32)
 
 

@@ -43,6 +43,14 @@ def ray_grid(K: Tensor, height: int, width: int) -> Tensor:
     return _ray_grid(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), int(height), int(width))
 
 
+def unproject_uv(uv: Tensor, z: Tensor, K: Tensor) -> Tensor:
+    """Pixels (N,2) (u, v) at camera depth z (N,) -> camera-frame points (N,3), in uv's dtype."""
+    K = K.to(uv.dtype)
+    x = (uv[:, 0] - K[0, 2]) / K[0, 0] * z
+    y = (uv[:, 1] - K[1, 2]) / K[1, 1] * z
+    return torch.stack([x, y, z.to(uv.dtype)], dim=-1)
+
+
 def unproject_depth(depth: Tensor, K: Tensor) -> Tensor:
     """Depth (H,W) metres, K (3,3) -> points in the camera frame (H,W,3); z = depth."""
     xy = pixel_rays(K, *depth.shape[-2:], dtype=depth.dtype, device=depth.device) * depth[..., None]

@@ -55,7 +55,6 @@ class TrajectoryFilePoses(PoseSource):
         self.path, self.format, self.max_dt, self.align, self.fps = path, format, max_dt, align, fps
         self._cache: dict[str, tuple[Trajectory, str]] = {}
         self._rows: dict[str, dict[int, int]] = {}  # Redwood .log: frame id -> row, per file
-        self.alignment: dict[str, dict] = {}
 
     def file_for(self, scene: str) -> Path:
         if self.path is None:
@@ -110,8 +109,8 @@ class TrajectoryFilePoses(PoseSource):
                                disable=not progress, leave=False))
         return super().run(frames, progress)
 
-    def _fit_alignments(self, frames) -> dict[str, tuple]:
-        """(R, t, s) per scene mapping the file's poses onto the frames' ground truth (records self.alignment)."""
+    def _fit_alignments(self, frames) -> dict[str, tuple]:  # scene -> (R, t, s, pairs)
+        """(R, t, s) per scene mapping the file's poses onto the frames' ground truth."""
         meta = [(f.scene, f.timestamp, f.T_wc) for f in frames]
         found = [self.lookup(scene, timestamp) for scene, timestamp, _ in meta]
         fitted = {}
@@ -127,8 +126,7 @@ class TrajectoryFilePoses(PoseSource):
                 R, t, s = umeyama(est, ref, with_scale=self.align == "sim3")
             except DegenerateAlignment as error:
                 raise DataError(self.file_for(scene), f"cannot align to ground truth: {error}") from None
-            self.alignment[scene] = {"R": R.tolist(), "t": t.tolist(), "s": s, "pairs": len(pairs)}
-            fitted[scene] = (R, t, s)
+            fitted[scene] = (R, t, s, len(pairs))
         return fitted
 
 
@@ -138,7 +136,7 @@ class TrajectoryFileStream(PoseStream):
 
     def __init__(self, source: TrajectoryFilePoses, alignments: dict[str, tuple]):
         super().__init__(source)
-        self.alignments = alignments  # scene -> (R (3,3), t (3,), s)
+        self.alignments = alignments  # scene -> (R (3,3), t (3,), s, pairs): this session's scenes only
 
     def _pose(self, index, frame):
         T = self.source.lookup(frame.scene, frame.timestamp)
@@ -147,7 +145,7 @@ class TrajectoryFileStream(PoseStream):
         if frame.scene not in self.alignments:
             raise ValueError(f"poses=file: frame {frame.frame_id} of scene {frame.scene!r} is not in the sequence "
                              f"this session was opened with (align={self.source.align} fits each scene first)")
-        R, t, s = self.alignments[frame.scene]
+        R, t, s, _ = self.alignments[frame.scene]
         return apply_similarity(T[None], R, t, s)[0]
 
     def _complete(self, track: PoseTrack) -> None:
@@ -155,8 +153,9 @@ class TrajectoryFileStream(PoseStream):
         track.info["path"] = str(source.path)
         track.info["max_dt"] = source.max_dt
         track.info["align"] = source.align
-        if source.alignment:
-            track.info["alignment"] = source.alignment
+        if self.alignments:
+            track.info["alignment"] = {scene: {"R": R.tolist(), "t": t.tolist(), "s": s, "pairs": pairs}
+                                       for scene, (R, t, s, pairs) in self.alignments.items()}
         if track.info["without_pose"]:
             log.warning("poses=file: %d of %d frame(s) have no pose in %s and are left out",
                         track.info["without_pose"], track.info["frames"], source.path)

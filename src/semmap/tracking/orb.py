@@ -31,8 +31,8 @@ import torch
 from scipy.spatial import cKDTree
 
 from semmap.errors import ConfigError
-from semmap.geometry.projection import project_points, transform_points
-from semmap.geometry.se3 import rotation_angle
+from semmap.geometry.projection import project_points, transform_points, unproject_uv
+from semmap.geometry.se3 import invert as invert_pose, rotation_angle
 from semmap.tracking.features import FrameFeatures, OrbExtractor, to_gray
 from semmap.tracking.map import MapStore
 from semmap.tracking.pose import pnp_ransac, refine_pose
@@ -66,10 +66,8 @@ class Segment:
 
 
 def invert(T: np.ndarray) -> np.ndarray:
-    out = np.eye(4)
-    out[:3, :3] = T[:3, :3].T
-    out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
-    return out
+    """The inverse of a rigid transform (4,4) float64 numpy: geometry's invert."""
+    return invert_pose(torch.from_numpy(np.asarray(T, dtype=np.float64))).numpy()
 
 
 def _project(T_cw: np.ndarray, points_w: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -441,10 +439,11 @@ class OrbStream(PoseStream):
         return (rgb[:, v, u].T.numpy() * 255 + 0.5).clip(0, 255).astype(np.uint8)
 
     def _backproject(self, feats: FrameFeatures, kps: np.ndarray, K: np.ndarray, T_wc: np.ndarray) -> np.ndarray:
-        z = feats.depth[kps].astype(np.float64)
-        uv = feats.uv[kps].astype(np.float64)
-        p = np.stack([(uv[:, 0] - K[0, 2]) / K[0, 0] * z, (uv[:, 1] - K[1, 2]) / K[1, 1] * z, z], axis=1)
-        return p @ T_wc[:3, :3].T + T_wc[:3, 3]
+        """World points (M,3) float64 of keypoints kps at their measured depth: geometry's unprojection."""
+        z = torch.from_numpy(feats.depth[kps].astype(np.float64))
+        uv = torch.from_numpy(feats.uv[kps].astype(np.float64))
+        points_c = unproject_uv(uv, z, torch.from_numpy(np.asarray(K, dtype=np.float64)))
+        return transform_points(torch.from_numpy(np.asarray(T_wc, dtype=np.float64)), points_c).numpy()
 
     def _cull(self, seg: Segment, ordinal: int) -> None:
         """Points of this segment made in the last few keyframes that are rarely found, or not re-observed."""
