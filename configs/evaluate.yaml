@@ -13,6 +13,9 @@ seed: 0
 device: cpu  # or cuda
 
 hydra:
+  callbacks:
+    settings:        # every setting checked (src/semmap/tasks/settings.py) before anything is written
+      _target_: semmap.tasks.runner.CheckSettings
   run:
     dir: ${output_dir}
   sweep:

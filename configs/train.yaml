@@ -75,6 +75,9 @@ callbacks:
     logging_interval: step
 
 hydra:
+  callbacks:
+    settings:        # every setting checked (src/semmap/tasks/settings.py) before anything is written
+      _target_: semmap.tasks.runner.CheckSettings
   run:
     dir: ${output_dir}
   sweep:

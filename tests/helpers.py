@@ -3,9 +3,14 @@ depth reprojection, and a tiny map of the map protocol written here (it joins ta
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
+import runpy
 import subprocess
 import sys
+import traceback
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -99,3 +104,43 @@ class Frames:
             depth[0, self.pixel[0], self.pixel[1]] = float("nan")
             frame = frame.with_(depth=depth)
         return frame
+
+
+@dataclass
+class EntryResult:
+    """What an entry point did: its exit status (0 when it returned), stdout and stderr."""
+
+    code: int
+    stdout: str
+    stderr: str
+
+
+def run_main(script: str, args: list[str]) -> EntryResult:
+    """Run train.py or evaluate.py in this process, as `python SCRIPT ARGS` would (its __main__ block), with
+    stdout and stderr captured. An exception that escapes is a traceback (status 1), as Python would print it."""
+    argv, out, err = sys.argv, io.StringIO(), io.StringIO()
+    sys.argv = [str(REPO / script), *args]
+    code = 0
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                runpy.run_path(str(REPO / script), run_name="__main__")
+            except SystemExit as stop:
+                code = stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
+            except Exception:  # noqa: BLE001 - what the user would see
+                traceback.print_exc()
+                code = 1
+    finally:
+        sys.argv = argv
+    return EntryResult(code, out.getvalue(), err.getvalue())
+
+
+def assert_user_error(result: EntryResult, *needles: str) -> str:
+    """Exit status 2, one line on stderr ("error: ..."), no traceback, and every needle in that line."""
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.code == 2, f"exit {result.code}: {result.stderr[-2000:]}"
+    assert "Traceback" not in result.stderr, result.stderr[-2000:]
+    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr[-2000:]
+    for needle in needles:
+        assert needle in lines[0], (needle, lines[0])
+    return lines[0]

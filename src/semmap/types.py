@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import torch
 from torch import Tensor
+
+
+MAX_FIELD_OF_VIEW_DEG = 170.0  # wider is no pinhole camera
 
 
 @dataclass(frozen=True)
@@ -30,6 +34,23 @@ class Intrinsics:
     def from_matrix(cls, K, width: int, height: int) -> "Intrinsics":
         K = torch.as_tensor(K, dtype=torch.float64)
         return cls(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), int(width), int(height))
+
+    def problem(self) -> str | None:
+        """Why these cannot be a real pinhole camera's (None when they can): all values finite, an image of at least
+        one pixel, focal lengths > 0 that give a field of view under 170 degrees, the principal point in the image."""
+        bad = [k for k in ("fx", "fy", "cx", "cy") if not math.isfinite(getattr(self, k))]
+        if bad:
+            return f"{', '.join(bad)} not finite"
+        if self.width < 1 or self.height < 1:
+            return f"the image is {self.width}x{self.height} pixels"
+        for key, focal, size in (("fx", self.fx, self.width), ("fy", self.fy, self.height)):
+            if focal <= 0:
+                return f"{key} = {focal:g}, a focal length must be > 0"
+            if size / (2 * focal) > math.tan(math.radians(MAX_FIELD_OF_VIEW_DEG / 2)):
+                return f"{key} = {focal:g} gives a field of view over {MAX_FIELD_OF_VIEW_DEG:g} degrees ({size} pixels)"
+        if not (0 <= self.cx <= self.width and 0 <= self.cy <= self.height):
+            return f"the principal point ({self.cx:g}, {self.cy:g}) is outside the {self.width}x{self.height} image"
+        return None
 
     def resized(self, height: int, width: int) -> "Intrinsics":
         """Intrinsics of the same camera after resizing the whole image to (height, width).

@@ -1,5 +1,7 @@
 """ONNX export: dynamic batch / height / width, parity with onnxruntime on random inputs and real frames."""
 
+import math
+
 import pytest
 import torch
 from torch import nn
@@ -93,3 +95,39 @@ def test_export_task_refuses_a_checkpoint_of_another_class_count(tmp_path):
     with pytest.raises(DataError, match="c14.ckpt: is a model with num_classes=14, expected 21"):
         export_onnx.run(cfg, tmp_path)
     assert not (tmp_path / "model.onnx").exists()
+
+
+def test_non_finite_logits_never_compare_as_equal(tmp_path):
+    """NaN compares false with everything: a NaN network must not give a max diff of 0 (a pass)."""
+    net = mobilenet_rgbd(width_mult=0.25)
+    with torch.no_grad():
+        net.head.classifier.bias[5] = float("nan")
+    predictor = Predictor(net).eval()
+    session = ort_session(export_onnx(predictor, tmp_path / "model.onnx", torch.zeros(1, 4, 32, 32)), threads=1)
+    x = torch.rand(1, 4, 32, 40) * 2 - 1
+    for float64 in (False, True):
+        result = compare(predictor, session, [x, x], float64=float64)
+        assert math.isnan(result["max_abs_diff"]) and math.isnan(result["float32"]["max_abs_diff"])
+        assert math.isnan(result["per_input"][0]["max_abs_diff"])
+        assert result["non_finite"] == {"pytorch": 2 * 32 * 40, "onnxruntime": 2 * 32 * 40}  # class 5, each pixel
+
+
+def test_export_task_refuses_a_network_whose_logits_overflow_and_writes_nothing(tmp_path):
+    from semmap.errors import DataError
+    from semmap.models import save_segmenter
+    from semmap.tasks import export_onnx as task
+    from helpers import compose_cfg
+
+    net = mobilenet_rgbd(width_mult=0.25)
+    with torch.no_grad():
+        for m in net.modules():
+            if isinstance(m, nn.BatchNorm2d):
+                m.weight.fill_(100.0)  # finite weights, activations x100 per layer: inf, then NaN
+    path = save_segmenter(net, tmp_path / "overflow.ckpt", max_depth=10.0)
+    (tmp_path / "out").mkdir()
+    cfg = compose_cfg("evaluate", ["task=export_onnx", f"ckpt_path={path}", "task.frames=0",
+                                   "task.random_shapes=[[1,32,40]]", "task.trace_size=[32,40]"], tmp_path / "out")
+    with pytest.raises(DataError, match=r"overflow.ckpt: the network gives NaN/inf logits \(\d+ values\) on the "
+                                        r"random inputs"):
+        task.run(cfg, tmp_path / "out")
+    assert list((tmp_path / "out").iterdir()) == []  # no model.onnx, no report, no temporary file

@@ -183,3 +183,31 @@ def test_the_segmenter_config_builds_the_source(ckpt, tmp_path):
     cfg = compose_cfg("evaluate", ["task=maps", "labels=segmenter", f"ckpt_path={ckpt}", "labels.features=true"],
                       tmp_path)
     assert instantiate(cfg.labels.source).features is True
+
+
+def test_segmenter_labels_refuse_a_checkpoint_of_another_class_count(tmp_path):
+    path = save_segmenter(mobilenet_rgbd(width_mult=0.25, num_classes=10), tmp_path / "c10.ckpt", max_depth=8.0)
+    with pytest.raises(DataError, match=r"c10.ckpt: is a model with num_classes=10, expected 21"):
+        SegmenterLabels(str(path))
+
+
+def test_non_finite_logits_are_blamed_on_the_checkpoint_not_the_frame(tmp_path):
+    from torch import nn
+
+    from semmap.models import load_segmenter
+
+    net = mobilenet_rgbd(width_mult=0.25)
+    with torch.no_grad():
+        for m in net.modules():
+            if isinstance(m, nn.BatchNorm2d):
+                m.weight.fill_(100.0)  # finite weights whose activations overflow to inf, then NaN
+    path = save_segmenter(net, tmp_path / "overflow.ckpt", max_depth=8.0)
+    frame = make_frame()
+    assert bool(torch.isfinite(frame.depth).all())
+    message = rf"overflow.ckpt: the network gives NaN/inf logits on frame {frame.scene}/{frame.frame_id} "
+    with pytest.raises(DataError, match=message):
+        SegmenterLabels(str(path))(frame)
+    with pytest.raises(DataError, match=message):
+        list(segment(load_segmenter(path)[0], [frame], max_depth=8.0))
+    with pytest.raises(DataError, match=r"^the segmenter: the network gives NaN/inf logits"):
+        segment_frame(net.eval(), frame, max_depth=8.0)  # a net not loaded from a file

@@ -61,7 +61,7 @@ def test_inspect_selected_scenes(tmp_path, scannet_root):
         (["data=frames", "data.root=/no/such/folder"], "error: /no/such/folder: frames root not found"),
         (["data=scannet"], "error: data.root must be set"),
         (["data=frames", "data.every_n=0", f"data.root={shared_path('7scenes_tsdf_fusion_python', 'data')}"],
-         "error: data.every_n must be a whole number"),
+         "error: data.every_n=0: must be an integer >= 1"),
         (["no_such_key=1"], "Could not override 'no_such_key'"),
         (["data=no_such_dataset"], "no_such_dataset"),
     ],

@@ -192,9 +192,9 @@ def test_crf_compare_task_report(checkpoint, tmp_path):
 
 
 @pytest.mark.parametrize("overrides, message", [
-    (["task=crf_compare", "crf.iterations=7"], "crf.iterations must be a whole number in 0..5"),
-    (["task=crf_compare", "crf.iterations=null"], "crf.iterations must be a whole number in 0..5, got None"),
-    (["task=crf_search", "crf.backend=nope"], "crf.nope"),
+    (["task=crf_compare", "crf.iterations=7"], "crf.iterations=7: must be an integer in 0..5"),
+    (["task=crf_compare", "crf.iterations=null"], "crf.iterations=null: must be an integer in 0..5"),
+    (["task=crf_search", "crf.backend=nope"], "crf.backend=nope: must be one of fast, pydensecrf"),
 ])
 def test_task_mistakes_are_one_line_errors(overrides, message, checkpoint, tmp_path):
     run = evaluate(*overrides, f"ckpt_path={checkpoint}", f"output_dir={tmp_path}", "data.image_size=[48,64]")
@@ -205,11 +205,11 @@ def test_task_mistakes_are_one_line_errors(overrides, message, checkpoint, tmp_p
 @pytest.mark.parametrize("task, overrides, message", [
     ("crf_compare", ["ckpt_path=null"], "ckpt_path must be set"),
     ("crf_search", ["ckpt_path=null"], "ckpt_path must be set"),
-    ("crf_compare", ["task.iterations=[0,9]"], "crf.iterations must be a whole number in 0..5"),
-    ("crf_search", ["crf.search.ranges.bilateral_srgb=[9,2]"], "low <= high"),
-    ("crf_search", ["crf.search.ranges.bilateral_srgb=5"], "ranges.bilateral_srgb must be .low, high. .*got 5$"),
-    ("crf_search", ["crf.iterations=abc"], "crf.iterations must be a whole number in 0..5, got abc"),
-    ("crf_search", ["crf.iterations=0"], "crf.iterations=0 leaves the output unchanged"),
+    ("crf_compare", ["task.iterations=[0,9]"], r"task.iterations=\[0, 9\]: must be .* an integer in 0..5"),
+    ("crf_search", ["crf.search.ranges.bilateral_srgb=[9,2]"], r"bilateral_srgb=\[9, 2\]: must be .*low <= high"),
+    ("crf_search", ["crf.search.ranges.bilateral_srgb=5"], r"ranges.bilateral_srgb=5: must be \[low, high\]"),
+    ("crf_search", ["crf.iterations=abc"], "crf.iterations=abc: must be an integer in 1..5"),
+    ("crf_search", ["crf.iterations=0"], "crf.iterations=0: must be an integer in 1..5 .0 leaves the output unchanged"),
     ("crf_search", ["crf.search.samples=0"], "crf.search.samples"),
     ("crf_search", ["crf.search.name=../x"], "plain file name"),
 ])
@@ -217,13 +217,15 @@ def test_task_config_mistakes_are_config_errors(task, overrides, message, checkp
     from omegaconf import OmegaConf
 
     from semmap.tasks import crf_compare, crf_search
+    from semmap.tasks.setting_checks import check_settings
 
     with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
         cfg = compose(config_name="evaluate", overrides=[f"task={task}", f"ckpt_path={checkpoint}",
                                                          "output_dir=unused", *overrides])
     assert "ckpt_path=null" in overrides or cfg.ckpt_path == str(checkpoint)
-    OmegaConf.resolve(cfg)
-    with pytest.raises(ConfigError, match=message):
+    with pytest.raises(ConfigError, match=message):  # the settings are checked first, as the entry point does
+        check_settings(cfg)
+        OmegaConf.resolve(cfg)
         (crf_search if task == "crf_search" else crf_compare).run(cfg, tmp_path)
 
 

@@ -60,9 +60,13 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def build(scene, tmp_path, *overrides):
+    """task=maps on the cached scene, its settings checked first as the entry point checks them."""
     from semmap.tasks.maps import build_and_evaluate
+    from semmap.tasks.setting_checks import check_settings
 
-    return build_and_evaluate(config(*overrides), scene, tmp_path)
+    cfg = config(*overrides)
+    check_settings(cfg)
+    return build_and_evaluate(cfg, scene, tmp_path)
 
 
 @pytest.mark.slow
@@ -125,6 +129,8 @@ def test_cli_report_with_orb_poses_and_multi_view(tmp_path):
     assert names == {"single_view.ply", "multi_view.ply", "bayes_0.04.ply", "bayes_0.04.npz", "bayes_0.04.bt",
                      "bayes_0.08.ply", "bayes_0.08.npz", "bayes_0.08.bt", "max_0.04.ply", "max_0.04.npz",
                      "max_0.08.ply", "max_0.08.npz"}  # and no temporary files
+    assert report["map_files"] == sorted(f"maps/{name}" for name in names)  # the report says which are the run's
+    assert not [p for p in out.iterdir() if p.name.startswith(".maps")]  # no staging folder left
     from semmap.mapping.export import load_npz, octomap_leaves, read_bt, read_ply
 
     bayes = report["methods"]["bayes_0.04"]
@@ -196,9 +202,9 @@ def test_bad_input_is_refused_with_one_line(tmp_path):
 @pytest.mark.parametrize("overrides, needle", [(["labels=segmenter"], "ckpt_path"),
                                                (["map.methods=[tsdf]"], "unknown method"),
                                                (["map.crop=2"], "map.crop"), (["map.skip=0"], "map.skip"),
-                                               (["map.resolutions=[-0.1]"], "positive"),
-                                               (["map.resolutions=[abc]"], "map.resolutions must be a number"),
-                                               (["map.max_jump_m=far"], "map.max_jump_m must be a number")])
+                                               (["map.resolutions=[-0.1]"], r"map.resolutions=\[-0.1\]: must be"),
+                                               (["map.resolutions=[abc]"], r"map.resolutions=\[abc\]: must be"),
+                                               (["map.max_jump_m=far"], "map.max_jump_m=far: must be a number")])
 def test_bad_settings_are_refused(scene, tmp_path, overrides, needle):
     from semmap.errors import SemmapError
 

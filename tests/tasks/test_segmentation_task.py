@@ -7,7 +7,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from semmap.errors import ConfigError, DataError, SemmapError
+from semmap.errors import ConfigError, DataError
 from semmap.models import mobilenet_rgbd, pspnet_mobilenet_v2, save_segmenter
 from semmap.tasks.search import loguniform, summarize
 from semmap.tasks.segmentation import evaluate_frames, select_split
@@ -51,17 +51,15 @@ def test_non_finite_depth_and_unlabelled_frames_are_clear_errors(net, synthetic,
         evaluate_frames(net, Frames(seven_scenes, [0]), max_depth=10.0, progress=False)
 
 
-def test_a_crf_input_error_names_the_frame(synthetic):
+def test_non_finite_network_output_is_blamed_on_the_network(synthetic):
     from semmap.refine import FastDenseCRF
 
-    nan_net = torch.nn.Conv2d(4, 21, 1)  # a network whose output is NaN everywhere
+    nan_net = torch.nn.Conv2d(4, 21, 1)  # a network whose output is NaN everywhere, on finite input
     torch.nn.init.constant_(nan_net.weight, float("nan"))
     frames = Frames(synthetic, [0, 1])
-    with pytest.raises(SemmapError) as error:
+    with pytest.raises(DataError, match=r"^the segmenter: the network gives NaN/inf logits on frame "
+                                        r"scene0000_00/0 \(whose input is finite\)"):
         evaluate_frames(nan_net, frames, max_depth=10.0, refine=FastDenseCRF(iterations=1), progress=False)
-    source = frames.records[0].files["depth"]
-    assert str(error.value) == f"{source}: CRF input holds NaN or infinite values (first at pixel y=0, x=0); " \
-                               "the network's logits are not finite"
 
 
 def test_split_selection(synthetic):

@@ -281,9 +281,9 @@ def test_poly_scheduler_without_max_steps_is_a_config_error():
 
 
 @pytest.mark.parametrize("override, message", [
-    ("model.in_channels=5", "in_channels must be 3 (RGB) or 4 (RGB-D), got 5"),
-    ("model.width_mult=-1", "width_mult must be positive, got -1.0"),
-    ("num_classes=1", "num_classes must be at least 2, got 1")])
+    ("model.in_channels=5", "model.in_channels=5: must be one of 3, 4 (RGB or RGB-D)"),
+    ("model.width_mult=-1", "model.width_mult=-1: must be a number > 0"),
+    ("num_classes=1", "num_classes=1: must be 21 (the 20 ScanNet classes + unlabelled)")])
 def test_bad_model_settings_are_one_line_errors(tmp_path, override, message, synthetic):
     result = run_cli("train.py", [*SMALL, override, f"output_dir={tmp_path / 'o'}"], timeout=300)
     assert result.returncode == 2, result.stderr[-2000:]

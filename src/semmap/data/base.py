@@ -13,7 +13,10 @@ import torch
 from torch.utils.data import Dataset
 
 from semmap.errors import ConfigError, DataError
+from semmap.formats.trajectory import lost_pose_mask
+from semmap.geometry.se3 import rigid_problem
 from semmap.types import Intrinsics, RGBDFrame
+from semmap.utils.io import read_matrix, read_text
 
 log = logging.getLogger(__name__)
 
@@ -45,9 +48,63 @@ def check_every_n(every_n) -> int:
     return int(every_n)
 
 
-def pose_is_valid(T_wc: np.ndarray) -> bool:
-    """Finite and with a last row of 0 0 0 1; real scans mark lost frames with -inf."""
-    return bool(np.isfinite(T_wc).all() and np.allclose(T_wc[3], [0, 0, 0, 1], atol=1e-6))
+def check_pose(T_wc: np.ndarray, path: Path, where: str = "") -> np.ndarray | None:
+    """A camera-to-world pose (4,4) read from `path` -> itself, or None where it is marked lost (no finite value in
+    its top 3x4: ScanNet writes -inf where tracking was lost). Anything else that is not a rigid transform under
+    the one rule for poses (`semmap.geometry.se3.rigid_mask`) is a DataError naming the file (`where`: a prefix
+    such as "line 3: ")."""
+    T_wc = np.asarray(T_wc, dtype=np.float64)
+    if lost_pose_mask(T_wc):
+        return None
+    problem = rigid_problem(torch.from_numpy(T_wc))
+    if problem is not None:
+        raise DataError(path, where + problem)
+    return T_wc
+
+
+def read_pose(path: Path, what: str = "pose file") -> np.ndarray | None:
+    """A 4x4 pose file -> the pose, or None where it is marked lost (see `check_pose`)."""
+    return check_pose(read_matrix(path, (4, 4), what), path)
+
+
+def all_poses_lost(folder: Path, names: list[str]) -> DataError:
+    """The error for a scene none of whose frames has a usable pose: `names` are the lost ones (files or lines)."""
+    shown = ", ".join(names[:3]) + (", ..." if len(names) > 3 else "")
+    return DataError(folder, f"every pose of the scene is marked lost (-inf or NaN): all {len(names)} read "
+                             f"({shown}); the scene has no frame with a pose")
+
+
+def check_intrinsics(K: Intrinsics, source: Path | str) -> Intrinsics:
+    """K, or an error naming where it came from: a file (DataError) or a setting such as data.intrinsics
+    (ConfigError). The rule is `Intrinsics.problem`; every loader passes its intrinsics through here."""
+    problem = K.problem()
+    if problem is None:
+        return K
+    if isinstance(source, Path):
+        raise DataError(source, f"impossible intrinsics: {problem}")
+    raise ConfigError(f"{source}: impossible intrinsics: {problem}")
+
+
+def intrinsics_from_matrix(M: np.ndarray, size: tuple[int, int], path: Path) -> Intrinsics:
+    """A camera matrix read from `path` ((3,3), or the top left of a 4x4) for images of size (H, W) ->
+    Intrinsics, refusing one that is not [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] of a possible camera."""
+    M = np.asarray(M, dtype=np.float64)[:3, :3]
+    K = check_intrinsics(Intrinsics.from_matrix(M, size[1], size[0]), path)
+    if not np.isfinite(M).all():
+        raise DataError(path, "impossible intrinsics: the camera matrix holds values that are not finite")
+    if np.abs(M[2] - [0, 0, 1]).max() > 1e-9 or M[1, 0] != 0 or abs(M[0, 1]) > 1e-6 * abs(M[0, 0]):
+        rows = "; ".join(" ".join(f"{v:g}" for v in row) for row in M)
+        raise DataError(path, f"not a pinhole camera matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]: {rows}")
+    return K
+
+
+def intrinsics_setting(values, size: tuple[int, int], key: str = "data.intrinsics") -> Intrinsics:
+    """[fx, fy, cx, cy] given as a setting, for images of size (H, W) -> Intrinsics, or a ConfigError naming key."""
+    try:
+        fx, fy, cx, cy = (float(v) for v in values)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{key} must be [fx, fy, cx, cy] (4 numbers), got {values}") from None
+    return check_intrinsics(Intrinsics(fx, fy, cx, cy, int(size[1]), int(size[0])), key)
 
 
 def resize_frame(frame: RGBDFrame, image_size: tuple[int, int] | None) -> RGBDFrame:
@@ -161,7 +218,7 @@ def read_scene_list(path: str | Path) -> list[str]:
     path = Path(path)
     if not path.is_file():
         raise DataError(path, "scene list (split file) not found")
-    names = [line.split("#")[0].strip() for line in path.read_text().splitlines()]
+    names = [line.split("#")[0].strip() for line in read_text(path, "scene list").splitlines()]
     names = [n for n in names if n]
     if not names:
         raise DataError(path, "scene list is empty")

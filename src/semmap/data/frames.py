@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-import json
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 
-from semmap.data.base import (FrameRecord, RGBDDataset, make_frame, natural_key, pose_is_valid, select_scene_dirs,
-                              subsample)
+from semmap.data.base import (FrameRecord, RGBDDataset, all_poses_lost, check_intrinsics, intrinsics_from_matrix,
+                              intrinsics_setting, make_frame, natural_key, read_pose, select_scene_dirs, subsample)
 from semmap.errors import DataError
 from semmap.formats.trajectory import read_redwood_log
 from semmap.types import Intrinsics
-from semmap.utils.io import read_matrix, read_rgb, read_uint16_png, require_dir, require_file
+from semmap.utils.io import read_image_size, read_json, read_matrix, read_rgb, read_uint16_png, require_dir
 
 FPS = 30.0
 SEVEN_SCENES_INVALID = 65535
@@ -38,10 +37,10 @@ class FramesDataset(RGBDDataset):
         scene_dirs = [self.root] if scenes is None and _has_frames(self.root) else \
             select_scene_dirs(self.root, scenes, _has_frames)
         for scene_dir in scene_dirs:
-            self.cameras[scene_dir.name] = self._camera(scene_dir, intrinsics)
             depth_files = sorted(scene_dir.glob("frame-*.depth.png"), key=lambda p: natural_key(p.name))
             if not depth_files:
                 raise DataError(scene_dir, "no frame-NNNNNN.depth.png files")
+            scene_records, lost = [], []
             for depth_path in subsample(depth_files, every_n):
                 stem = depth_path.name[: -len(".depth.png")]
                 colour = next((scene_dir / f"{stem}.color.{ext}" for ext in ("jpg", "png")
@@ -49,22 +48,33 @@ class FramesDataset(RGBDDataset):
                 if colour is None:
                     raise DataError(scene_dir / f"{stem}.color.jpg", "colour image not found (.jpg or .png)")
                 pose_path = scene_dir / f"{stem}.pose.txt"
-                T_wc = read_matrix(pose_path, (4, 4), "pose file") if pose_path.exists() else None
-                if T_wc is not None and not pose_is_valid(T_wc):
-                    skipped["invalid_pose"] += 1
-                    continue
+                T_wc = None
+                if pose_path.exists():
+                    T_wc = read_pose(pose_path)  # None: marked lost (-inf); not rigid: an error naming the file
+                    if T_wc is None:
+                        skipped["invalid_pose"] += 1
+                        lost.append(pose_path.name)
+                        continue
                 index = int(stem.split("-")[-1])
-                records.append(FrameRecord(scene_dir.name, stem, index / FPS,
-                                           {"color": colour, "depth": depth_path}, T_wc))
+                scene_records.append(FrameRecord(scene_dir.name, stem, index / FPS,
+                                                 {"color": colour, "depth": depth_path}, T_wc))
+            if not scene_records:
+                raise all_poses_lost(scene_dir, lost)
+            self.cameras[scene_dir.name] = self._camera(scene_dir, intrinsics, scene_records[0])
+            records += scene_records
         super().__init__(records, image_size, skipped)
 
-    def _camera(self, scene_dir: Path, intrinsics) -> np.ndarray:
+    def _camera(self, scene_dir: Path, intrinsics, first: FrameRecord) -> np.ndarray:
+        """The scene's camera matrix (3,3), checked against the size of its first colour image."""
+        size = read_image_size(first.files["color"], "colour image")
         if intrinsics is not None:
-            fx, fy, cx, cy = intrinsics
-            return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], dtype=np.float64)
+            return intrinsics_setting(intrinsics, size).K.numpy()
         for folder in (scene_dir, scene_dir.parent, self.root):
-            if (folder / "camera-intrinsics.txt").is_file():
-                return read_matrix(folder / "camera-intrinsics.txt", (3, 3), "camera intrinsics")
+            path = folder / "camera-intrinsics.txt"
+            if path.is_file():
+                M = read_matrix(path, (3, 3), "camera intrinsics")
+                intrinsics_from_matrix(M, size, path)
+                return M
         raise DataError(scene_dir / "camera-intrinsics.txt",
                         "camera intrinsics not found here or in the parent folder (or set data.intrinsics)")
 
@@ -78,10 +88,10 @@ class FramesDataset(RGBDDataset):
 
 def read_camera_json(path: Path) -> tuple[float, float, float, float]:
     """Open3D's PinholeCameraIntrinsic JSON (intrinsic_matrix column-major) -> fx, fy, cx, cy."""
+    data = read_json(path, "camera file")
     try:
-        data = json.loads(require_file(path, "camera file").read_text())
         m = np.array(data["intrinsic_matrix"], dtype=np.float64).reshape(3, 3).T
-    except (json.JSONDecodeError, KeyError, ValueError) as error:
+    except (KeyError, TypeError, ValueError, IndexError) as error:
         raise DataError(path, f"not an Open3D camera JSON with a 3x3 intrinsic_matrix ({error})") from None
     return m[0, 0], m[1, 1], m[0, 2], m[1, 2]
 
@@ -95,10 +105,11 @@ class RedwoodDataset(RGBDDataset):
                  depth_scale: float = 1000.0, intrinsics=None, camera_file: str | None = None):
         self.root = require_dir(root, "Redwood root")
         self.depth_scale = float(depth_scale)
+        source = "data.intrinsics"
         if intrinsics is None:
             camera = Path(camera_file) if camera_file else None
             intrinsics = read_camera_json(camera) if camera else (525.0, 525.0, 319.5, 239.5)
-        self.camera = tuple(float(v) for v in intrinsics)
+            source = camera or "the default Redwood camera"
         has = lambda d: (d / "color").is_dir() and (d / "depth").is_dir()  # noqa: E731
         scene_dirs = [self.root] if scenes is None and has(self.root) else select_scene_dirs(self.root, scenes, has)
         records = []
@@ -117,6 +128,12 @@ class RedwoodDataset(RGBDDataset):
                 if poses and i not in poses:
                     raise DataError(log_path, f"no pose for frame {i}")
                 records.append(FrameRecord(scene_dir.name, c.stem, i / FPS, {"color": c, "depth": d}, poses.get(i)))
+        size = read_image_size(records[0].files["color"], "colour image")
+        if isinstance(source, Path):
+            K = check_intrinsics(Intrinsics(*(float(v) for v in intrinsics), size[1], size[0]), source)
+        else:
+            K = intrinsics_setting(intrinsics, size, source)
+        self.camera = (K.fx, K.fy, K.cx, K.cy)
         super().__init__(records, image_size)
 
     def load_native(self, record: FrameRecord):

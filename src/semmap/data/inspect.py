@@ -15,15 +15,16 @@ DEPTH_BIN_M = 0.001  # median of depth from a 1 mm histogram
 DEPTH_BINS = 100_000  # up to 100 m
 
 
-def summarize(dataset: RGBDDataset, progress: bool = True) -> dict:
-    """Read every frame once; returns the report fields of `task=inspect`."""
+def summarize(dataset: RGBDDataset, progress: bool | None = None) -> dict:
+    """Read every frame once; returns the report fields of `task=inspect`. progress None: a bar on a terminal."""
     class_pixels = torch.zeros(NUM_CLASSES, dtype=torch.int64)
     depth_hist = torch.zeros(DEPTH_BINS, dtype=torch.int64)
     depth_min, depth_max = float("inf"), 0.0
     sizes: Counter = Counter()
     per_scene: Counter = Counter()
     labelled = 0
-    for frame in tqdm(dataset, total=len(dataset), desc=f"inspecting {dataset.name}", disable=not progress):
+    for frame in tqdm(dataset, total=len(dataset), desc=f"inspecting {dataset.name}",
+                      disable=None if progress is None else not progress):
         sizes[(frame.height, frame.width)] += 1
         per_scene[frame.scene] += 1
         valid = frame.depth[frame.depth > 0]

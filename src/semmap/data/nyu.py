@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 
 from semmap.classes import nyu40_to_class_lut
-from semmap.data.base import FrameRecord, RGBDDataset, make_frame, natural_key, subsample
+from semmap.data.base import FrameRecord, RGBDDataset, intrinsics_setting, make_frame, natural_key, subsample
 from semmap.errors import DataError
 from semmap.types import Intrinsics
-from semmap.utils.io import read_label_png, read_rgb, read_uint16_png, require_dir
+from semmap.utils.io import read_image_size, read_label_png, read_rgb, read_uint16_png, require_dir
 
 # The NYU toolbox's colour camera.
 NYU_CAMERA = (518.857901, 519.469611, 325.582449, 253.736166)
@@ -30,7 +30,6 @@ class NYUDataset(RGBDDataset):
         self.root = require_dir(root, "NYU root")
         self.depth_scale = float(depth_scale)
         self.label_offset = int(label_offset)
-        self.camera = tuple(float(v) for v in (intrinsics or NYU_CAMERA))
         labels = sorted(self.root.rglob("segm_gt_*.png"), key=lambda p: natural_key(str(p)))
         if scenes is not None:
             labels = [p for p in labels if p.parent.name in set(scenes)]
@@ -42,6 +41,10 @@ class NYUDataset(RGBDDataset):
             files = {"color": label.parent / f"{frame_id}.png", "depth": label.parent / f"depth_gt_{frame_id}.png",
                      "label": label}
             records.append(FrameRecord(label.parent.name, frame_id, float(len(records)), files, None))
+        size = read_image_size(records[0].files["color"], "colour image")
+        K = intrinsics_setting(intrinsics if intrinsics is not None else NYU_CAMERA, size,
+                               "data.intrinsics" if intrinsics is not None else "the NYU camera (set data.intrinsics)")
+        self.camera = (K.fx, K.fy, K.cx, K.cy)
         super().__init__(records, image_size)
 
     def load_native(self, record: FrameRecord):

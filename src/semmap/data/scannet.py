@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 from collections import Counter
 from functools import lru_cache
 from pathlib import Path
@@ -12,15 +13,17 @@ import numpy as np
 import torch
 
 from semmap.classes import nyu40_to_class_lut
-from semmap.data.base import (FrameRecord, RGBDDataset, make_frame, natural_key, pose_is_valid, read_scene_list,
-                              select_scene_dirs, subsample)
+from semmap.data.base import (FrameRecord, RGBDDataset, all_poses_lost, intrinsics_from_matrix, make_frame,
+                              natural_key, read_pose, read_scene_list, select_scene_dirs, subsample)
 from semmap.errors import DataError
 from semmap.geometry.projection import pixel_rays
 from semmap.types import Intrinsics
-from semmap.utils.io import read_label_png, read_matrix, read_rgb, read_uint16_png, require_dir
+from semmap.utils.io import (read_image_size, read_label_png, read_matrix, read_rgb, read_text, read_uint16_png,
+                             require_dir)
 
 SCANNET_FPS = 30.0
 TSV_NAME = "scannetv2-labels.combined.tsv"
+MAX_RAW_ID = 1_000_000  # ScanNet's raw ids stay below 2000; the lookup table is this long at most
 
 
 def read_label_tsv(path: str | Path) -> np.ndarray:
@@ -28,8 +31,8 @@ def read_label_tsv(path: str | Path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise DataError(path, "ScanNet label TSV not found (set data.label_map)")
-    with path.open(newline="") as f:
-        reader = csv.reader(f, delimiter="\t")
+    reader = csv.reader(io.StringIO(read_text(path, "label TSV"), newline=""), delimiter="\t")
+    try:
         header = next(reader, None)
         if header is None:
             raise DataError(path, "label TSV is empty")
@@ -45,6 +48,11 @@ def read_label_tsv(path: str | Path) -> np.ndarray:
                 pairs.append((int(row[i_id]), int(row[i_nyu]) if row[i_nyu].strip() else 0))
             except (ValueError, IndexError):
                 raise DataError(path, f"line {line_no}: id and nyu40id must be whole numbers") from None
+    except csv.Error as error:
+        raise DataError(path, f"label TSV is not a tab-separated table (line {reader.line_num}: {error})") from None
+    ids = [raw for raw, _ in pairs]
+    if min(ids, default=0) < 0 or max(ids, default=0) > MAX_RAW_ID:
+        raise DataError(path, f"label TSV ids must be 0..{MAX_RAW_ID}, found {min(ids)}..{max(ids)}")
     if not pairs:
         raise DataError(path, "label TSV has a header but no rows")
     nyu_lut = nyu40_to_class_lut()
@@ -104,12 +112,13 @@ class ScanNetDataset(RGBDDataset):
         ids = sorted((p.stem for p in (scene_dir / "color").glob("*.jpg")), key=natural_key)
         if not ids:
             raise DataError(scene_dir / "color", "no colour frames (*.jpg)")
-        records = []
+        records, lost = [], []
         for frame_id in subsample(ids, every_n):
             pose_path = scene_dir / "pose" / f"{frame_id}.txt"
-            T_wc = read_matrix(pose_path, (4, 4), "pose file")
-            if not pose_is_valid(T_wc):
+            T_wc = read_pose(pose_path)  # None: lost tracking (-inf), a frame without pose; not rigid: an error
+            if T_wc is None:
                 skipped["invalid_pose"] += 1
+                lost.append(pose_path.name)
                 continue
             files = {"color": scene_dir / "color" / f"{frame_id}.jpg", "depth": scene_dir / "depth" / f"{frame_id}.png"}
             label_path = scene_dir / "label-filt" / f"{frame_id}.png"
@@ -117,23 +126,27 @@ class ScanNetDataset(RGBDDataset):
                 files["label"] = label_path
             timestamp = int(frame_id) / SCANNET_FPS if frame_id.isdigit() else float(len(records))
             records.append(FrameRecord(scene_dir.name, frame_id, timestamp, files, T_wc))
+        if not records:
+            raise all_poses_lost(scene_dir / "pose", lost)
+        self.intrinsics[scene_dir.name] = self._scene_intrinsics(scene_dir, records[0])
         return records
 
-    def _scene_intrinsics(self, scene: str, depth_shape, colour_shape) -> tuple[Intrinsics, Intrinsics]:
-        if scene not in self.intrinsics:
-            folder = self.root / scene / "intrinsic"
-            K_c = read_matrix(folder / "intrinsic_color.txt", (4, 4), "colour intrinsics")[:3, :3]
-            K_d = read_matrix(folder / "intrinsic_depth.txt", (4, 4), "depth intrinsics")[:3, :3]
-            self.intrinsics[scene] = (
-                Intrinsics.from_matrix(K_c, colour_shape[1], colour_shape[0]),
-                Intrinsics.from_matrix(K_d, depth_shape[1], depth_shape[0]),
-            )
-        return self.intrinsics[scene]
+    @staticmethod
+    def _scene_intrinsics(scene_dir: Path, first: FrameRecord) -> tuple[Intrinsics, Intrinsics]:
+        """Colour and depth intrinsics of a scene, checked against the size of its first frame's images."""
+        sizes = {"color": read_image_size(first.files["color"], "colour image"),
+                 "depth": read_image_size(first.files["depth"], "depth image")}
+        cameras = []
+        for name, what, size in (("intrinsic_color.txt", "colour intrinsics", sizes["color"]),
+                                 ("intrinsic_depth.txt", "depth intrinsics", sizes["depth"])):
+            path = scene_dir / "intrinsic" / name
+            cameras.append(intrinsics_from_matrix(read_matrix(path, (4, 4), what), size, path))
+        return cameras[0], cameras[1]
 
     def load_native(self, record: FrameRecord):
         depth_raw = read_uint16_png(record.files["depth"], "depth image")
         rgb = read_rgb(record.files["color"])
-        K_c, K_d = self._scene_intrinsics(record.scene, depth_raw.shape, rgb.shape)
+        K_c, K_d = self.intrinsics[record.scene]
         if rgb.shape[:2] != (K_c.height, K_c.width):
             raise DataError(record.files["color"], f"colour image is {rgb.shape[1]}x{rgb.shape[0]}, "
                                                    f"other frames of the scene are {K_c.width}x{K_c.height}")

@@ -11,12 +11,12 @@ from pathlib import Path
 
 import numpy as np
 
-from semmap.data.base import FrameRecord, RGBDDataset, make_frame, select_scene_dirs, subsample
+from semmap.data.base import FrameRecord, RGBDDataset, intrinsics_setting, make_frame, select_scene_dirs, subsample
 from semmap.errors import DataError
 from semmap.formats.timestamps import associate, read_stamped_lines
 from semmap.formats.trajectory import read_tum
 from semmap.types import Intrinsics
-from semmap.utils.io import read_rgb, read_uint16_png, require_dir
+from semmap.utils.io import read_image_size, read_rgb, read_uint16_png, require_dir
 
 # The benchmark's published colour intrinsics per camera; the ROS default for anything else.
 TUM_CAMERAS = {
@@ -51,11 +51,14 @@ class TUMDataset(RGBDDataset):
         scene_dirs = [self.root] if scenes is None and has_lists(self.root) else \
             select_scene_dirs(self.root, scenes, has_lists)
         for scene_dir in scene_dirs:
-            cam = tuple(intrinsics) if intrinsics is not None else camera_for(scene_dir.name)
-            if len(cam) != 4:
-                raise DataError(scene_dir, f"intrinsics must be [fx, fy, cx, cy], got {list(cam)}")
-            self.cameras[scene_dir.name] = cam
-            records += self._scene_records(scene_dir, every_n, max_dt, max_dt_groundtruth, require_pose, skipped)
+            scene_records = self._scene_records(scene_dir, every_n, max_dt, max_dt_groundtruth, require_pose, skipped)
+            if scene_records:
+                size = read_image_size(scene_records[0].files["color"], "colour image")
+                cam = intrinsics_setting(intrinsics if intrinsics is not None else camera_for(scene_dir.name), size,
+                                         "data.intrinsics" if intrinsics is not None else
+                                         f"the TUM camera of {scene_dir.name} (set data.intrinsics)")
+                self.cameras[scene_dir.name] = (cam.fx, cam.fy, cam.cx, cam.cy)
+            records += scene_records
         if not records:
             raise DataError(self.root, "no frames with colour, depth (and a pose) could be associated")
         super().__init__(records, image_size, skipped)

@@ -63,19 +63,34 @@ def _agreement(a: np.ndarray, b: np.ndarray) -> int:
     return int((a.argmax(axis=1) == b.argmax(axis=1)).sum())
 
 
+def _max_abs_diff(a: np.ndarray, b: np.ndarray) -> float:
+    """max |a - b|, NaN when either holds NaN or inf anywhere (NaN never compares, so it must not vanish)."""
+    if not (np.isfinite(a).all() and np.isfinite(b).all()):
+        return float("nan")
+    return float(np.abs(a - b).max())
+
+
+def _worst(a: float, b: float) -> float:
+    """The larger of two differences, NaN if either is (Python's max drops NaN depending on the order)."""
+    return float("nan") if np.isnan(a) or np.isnan(b) else max(a, b)
+
+
 def compare(module: nn.Module, session, inputs: list[Tensor], float64: bool = False) -> dict:
     """PyTorch vs onnxruntime on each (B,C,H,W) input: max |logit difference| and argmax agreement.
 
     With float64, the reference is the same module evaluated in float64 (the network's exact value, so the
     figures measure the export's own float32 error rather than the sum of two float32 round-offs), and the
     float32 comparison is reported beside it. Returns {'max_abs_diff', 'argmax_agreement' (pooled over all
-    pixels), 'reference', 'float32': {...}, 'torch_float32_vs_float64' (with float64), 'per_input': [...]}.
+    pixels), 'reference', 'float32': {...}, 'torch_float32_vs_float64' (with float64), 'non_finite':
+    {'pytorch', 'onnxruntime'} (counts of NaN/inf float32 logits), 'per_input': [...]}. Any NaN or inf logit makes
+    the differences NaN (never a max of 0 from comparisons that are all false): a failure, not a pass.
     """
     import copy
 
     module = module.eval()
     exact = copy.deepcopy(module).double() if float64 else None
-    per_input, stats = [], {"agree": 0, "agree32": 0, "pixels": 0, "diff": 0.0, "diff32": 0.0, "noise": 0.0}
+    per_input, stats = [], {"agree": 0, "agree32": 0, "pixels": 0, "diff": 0.0, "diff32": 0.0, "noise": 0.0,
+                            "bad_torch": 0, "bad_ort": 0}
     for x in inputs:
         with torch.no_grad():
             ref32 = module(x).numpy()
@@ -83,17 +98,22 @@ def compare(module: nn.Module, session, inputs: list[Tensor], float64: bool = Fa
         out = session.run([OUTPUT], {INPUT: x.numpy().astype(np.float32)})[0]
         if out.shape != ref32.shape:
             raise AssertionError(f"onnxruntime gave {out.shape}, PyTorch {ref32.shape}")
-        row = {"shape": list(x.shape), "max_abs_diff": float(np.abs(out - ref).max()),
+        row = {"shape": list(x.shape), "max_abs_diff": _max_abs_diff(out, ref),
                "argmax_agreement": _agreement(out, ref) / (ref.shape[0] * ref.shape[2] * ref.shape[3]),
-               "float32_max_abs_diff": float(np.abs(out - ref32).max()),
-               "max_abs_logit": float(np.abs(ref32[:, 1:]).max())}
+               "float32_max_abs_diff": _max_abs_diff(out, ref32),
+               "max_abs_logit": float(np.abs(ref32[:, 1:]).max()),
+               "non_finite": {"pytorch": int((~np.isfinite(ref32)).sum()),
+                              "onnxruntime": int((~np.isfinite(out)).sum())}}
+        stats["bad_torch"] += row["non_finite"]["pytorch"]
+        stats["bad_ort"] += row["non_finite"]["onnxruntime"]
         stats["agree"] += _agreement(out, ref)
         stats["agree32"] += _agreement(out, ref32)
         stats["pixels"] += ref.shape[0] * ref.shape[2] * ref.shape[3]
-        stats["diff"], stats["diff32"] = max(stats["diff"], row["max_abs_diff"]), max(stats["diff32"], row["float32_max_abs_diff"])
+        stats["diff"] = _worst(stats["diff"], row["max_abs_diff"])
+        stats["diff32"] = _worst(stats["diff32"], row["float32_max_abs_diff"])
         if exact is not None:
-            row["torch_float32_vs_float64"] = float(np.abs(ref32 - ref).max())
-            stats["noise"] = max(stats["noise"], row["torch_float32_vs_float64"])
+            row["torch_float32_vs_float64"] = _max_abs_diff(ref32, ref)
+            stats["noise"] = _worst(stats["noise"], row["torch_float32_vs_float64"])
         per_input.append(row)
     pixels = stats["pixels"] or 1
     result = {"max_abs_diff": stats["diff"], "argmax_agreement": stats["agree"] / pixels,
@@ -101,5 +121,6 @@ def compare(module: nn.Module, session, inputs: list[Tensor], float64: bool = Fa
               "float32": {"max_abs_diff": stats["diff32"], "argmax_agreement": stats["agree32"] / pixels}}
     if exact is not None:
         result["torch_float32_vs_float64"] = stats["noise"]
+    result["non_finite"] = {"pytorch": stats["bad_torch"], "onnxruntime": stats["bad_ort"]}
     result["per_input"] = per_input
     return result

@@ -7,14 +7,14 @@ from pathlib import Path
 import numpy as np
 
 from semmap.errors import DataError
-from semmap.utils.io import require_file
+from semmap.utils.io import read_text
 
 
 def read_stamped_lines(path: str | Path, min_fields: int = 2) -> list[tuple[float, list[str]]]:
     """Lines 'timestamp field ...' (# comments, blank lines skipped) -> [(t, fields)], refusing bad lines."""
-    path = require_file(Path(path), "timestamp list")
+    path = Path(path)
     rows = []
-    for line_no, line in enumerate(path.read_text().splitlines(), start=1):
+    for line_no, line in enumerate(read_text(path, "timestamp list").splitlines(), start=1):
         text = line.strip()
         if not text or text.startswith("#"):
             continue

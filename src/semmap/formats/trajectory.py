@@ -16,14 +16,13 @@ import numpy as np
 import torch
 
 from semmap.errors import DataError
-from semmap.geometry.se3 import make_transform, matrix_to_quat, quat_to_matrix, rigidity_error
+from semmap.geometry.se3 import make_transform, matrix_to_quat, quat_to_matrix, rigid_mask, rigid_problem
 from semmap.types import Trajectory
-from semmap.utils.io import require_file, write_text_atomic
+from semmap.utils.io import read_text, require_file, write_text_atomic
 
 log = logging.getLogger(__name__)
 QUAT_NORM_TOLERANCE = 1e-2  # beyond this a quaternion is refused rather than renormalised
 QUAT_WARN_TOLERANCE = 1e-3  # beyond this a renormalised quaternion is warned about (4-decimal files stay below)
-RIGID_TOLERANCE = 1e-3  # max |R^T R - I| and |det R - 1| accepted in matrix formats
 FORMATS = ("tum", "rows4x4", "kitti", "redwood")
 STAMPED_FORMATS = ("tum",)  # the others carry no timestamps: frames are associated by index
 FIELDS = {8: "tum", 16: "rows4x4", 12: "kitti", 3: "redwood"}
@@ -31,12 +30,8 @@ FIELDS = {8: "tum", 16: "rows4x4", 12: "kitti", 3: "redwood"}
 
 def _numeric_lines(path: Path, width: int, what: str, finite: bool = True) -> tuple[np.ndarray, list[int]]:
     """Rows of exactly `width` numbers (comments and blank lines skipped) and their line numbers."""
-    require_file(path, what)
     rows, numbers = [], []
-    try:
-        text_lines = path.read_text().splitlines()
-    except UnicodeDecodeError:
-        raise DataError(path, f"{what} is not a text file") from None
+    text_lines = read_text(path, what).splitlines()
     for line_no, line in enumerate(text_lines, start=1):
         text = line.strip()
         if not text or text.startswith("#"):
@@ -71,19 +66,23 @@ def _check_increasing(path: Path, stamps: np.ndarray, line_numbers: list[int]) -
                     path, same.size, line_numbers[int(same[0]) + 1])
 
 
-def _check_rigid(path: Path, T: np.ndarray, line_numbers: list[int]) -> None:
-    """Refuse matrices (N,4,4) that are not rigid transforms; rows that are not finite are let through."""
-    finite = np.isfinite(T).all(axis=(1, 2))
-    if not finite.any():
-        return
-    ortho, det = rigidity_error(torch.from_numpy(T[finite]))
-    bottom = np.abs(T[finite, 3, :] - np.array([0, 0, 0, 1.0])).max(axis=1)
-    bad = np.nonzero((ortho.numpy() > RIGID_TOLERANCE) | (det.numpy() > RIGID_TOLERANCE) |
-                     (bottom > RIGID_TOLERANCE))[0]
+def lost_pose_mask(T: np.ndarray) -> np.ndarray:
+    """(...,4,4) -> (...) bool: poses marked lost, i.e. with no finite value in the top 3x4 (ScanNet writes -inf)."""
+    T = np.asarray(T, dtype=np.float64)
+    return ~np.isfinite(T[..., :3, :]).any(axis=(-1, -2))
+
+
+def _check_rigid(path: Path, T: np.ndarray, line_numbers: list[int], lost_allowed: bool = False) -> None:
+    """Refuse matrices (N,4,4) that are not rigid transforms (`se3.rigid_mask`, the one rule for poses).
+
+    With lost_allowed, poses marked lost (`lost_pose_mask`) are let through for the caller to skip."""
+    ok = rigid_mask(torch.from_numpy(T)).numpy()
+    if lost_allowed:
+        ok |= lost_pose_mask(T)
+    bad = np.nonzero(~ok)[0]
     if bad.size:
-        k = int(np.nonzero(finite)[0][bad[0]])
-        raise DataError(path, f"line {line_numbers[k]}: not a rigid transform (rotation not orthonormal with "
-                              f"det 1, or last row not 0 0 0 1)")
+        k = int(bad[0])
+        raise DataError(path, f"line {line_numbers[k]}: {rigid_problem(torch.from_numpy(T[k]))}")
 
 
 def _check_writable(trajectory: Trajectory) -> None:
@@ -123,12 +122,13 @@ def write_tum(path: str | Path, trajectory: Trajectory) -> Path:
 def read_matrix_rows(path: str | Path, fps: float = 30.0, finite: bool = True) -> Trajectory:
     """One row-major 4x4 matrix per line (Replica traj.txt); timestamps are index / fps.
 
-    With finite=False, lost poses (inf/NaN) pass through for the caller to skip.
+    With finite=False, lost poses (no finite value in the top 3x4: `lost_pose_mask`) pass through for the caller
+    to skip; a pose only partly not finite is refused.
     """
     path = Path(path)
     rows, line_numbers = _numeric_lines(path, 16, "4x4 trajectory", finite)
     T = rows.reshape(-1, 4, 4)
-    _check_rigid(path, T, line_numbers)
+    _check_rigid(path, T, line_numbers, lost_allowed=not finite)
     return Trajectory(torch.arange(len(T), dtype=torch.float64) / fps, torch.from_numpy(T))
 
 
@@ -157,8 +157,9 @@ def write_kitti(path: str | Path, trajectory: Trajectory) -> Path:
 
 def read_redwood_log(path: str | Path, fps: float = 30.0) -> tuple[list[int], Trajectory]:
     """Redwood .log: per pose a line 'id id next' and four matrix rows -> (frame ids, trajectory)."""
-    path = require_file(Path(path), "Redwood trajectory log")
-    lines = [(n, line.split()) for n, line in enumerate(path.read_text().splitlines(), start=1) if line.strip()]
+    path = Path(path)
+    lines = [(n, line.split()) for n, line in enumerate(read_text(path, "Redwood trajectory log").splitlines(), start=1)
+             if line.strip()]
     if not lines or len(lines) % 5:
         raise DataError(path, f"expected blocks of 5 lines (header + 4x4), found {len(lines)} non-empty lines")
     ids, poses, numbers = [], [], []
@@ -196,11 +197,7 @@ def detect_format(path: str | Path) -> str:
     path = require_file(Path(path), "trajectory file")
     if path.suffix == ".log":
         return "redwood"
-    try:
-        text_lines = path.read_text().splitlines()
-    except UnicodeDecodeError:
-        raise DataError(path, "trajectory file is not a text file") from None
-    for line_no, line in enumerate(text_lines, start=1):
+    for line_no, line in enumerate(read_text(path, "trajectory file").splitlines(), start=1):
         text = line.strip()
         if text and not text.startswith("#"):
             width = len(text.replace(",", " ").split())

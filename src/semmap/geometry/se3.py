@@ -16,6 +16,11 @@ def invert(T: Tensor) -> Tensor:
     return out
 
 
+# Poses from files are accepted as rigid within this: 7-Scenes stores rotations orthonormal to ~2e-4 (7-8 digits);
+# a scaled (x2) or sheared rotation block is off by far more.
+RIGID_TOLERANCE = 1e-3
+
+
 def rigidity_error(T: Tensor) -> tuple[Tensor, Tensor]:
     """For (...,4,4): max |R^T R - I| and |det R - 1|; both ~0 for a proper rigid transform."""
     R = T[..., :3, :3].to(torch.float64)
@@ -25,11 +30,41 @@ def rigidity_error(T: Tensor) -> tuple[Tensor, Tensor]:
     return ortho, det
 
 
-def is_rigid(T: Tensor, tol: float = 1e-4) -> bool:
-    """True when every transform in (...,4,4) has an orthonormal rotation with det 1 and last row 0 0 0 1."""
-    ortho, det = rigidity_error(T)
-    bottom = T[..., 3, :].to(torch.float64) - torch.tensor([0, 0, 0, 1.0], dtype=torch.float64, device=T.device)
-    return bool((ortho <= tol).all() and (det <= tol).all() and (bottom.abs() <= tol).all())
+def rigid_mask(T: Tensor, tol: float = RIGID_TOLERANCE) -> Tensor:
+    """(...,4,4) -> (...) bool: finite, rotation orthonormal with det 1 and last row 0 0 0 1, each within tol.
+
+    The one rule for every pose that enters the project (dataset pose files, trajectory files)."""
+    T = torch.as_tensor(T).to(torch.float64)
+    finite = torch.isfinite(T).all(dim=-1).all(dim=-1)
+    eye = torch.eye(4, dtype=T.dtype, device=T.device)
+    safe = torch.where(finite[..., None, None], T, eye)  # keep det and products clear of inf/NaN
+    ortho, det = rigidity_error(safe)
+    bottom = (safe[..., 3, :] - eye[3]).abs().amax(dim=-1)
+    return finite & (ortho <= tol) & (det <= tol) & (bottom <= tol)
+
+
+def is_rigid(T: Tensor, tol: float = RIGID_TOLERANCE) -> bool:
+    """True when every transform in (...,4,4) passes `rigid_mask`."""
+    return bool(rigid_mask(T, tol).all())
+
+
+def rigid_problem(T: Tensor, tol: float = RIGID_TOLERANCE) -> str | None:
+    """Why one transform (4,4) is not rigid under `rigid_mask`, in words with the numbers; None when it is."""
+    T = torch.as_tensor(T).to(torch.float64)
+    if not bool(torch.isfinite(T).all()):
+        return "not a rigid transform: holds values that are not finite (NaN or inf)"
+    ortho, det = (float(v) for v in rigidity_error(T))
+    bottom = float((T[3] - torch.tensor([0, 0, 0, 1.0], dtype=T.dtype)).abs().max())
+    if ortho > tol or det > tol:
+        return (f"not a rigid transform: the rotation is not orthonormal with det 1 (max |R^T R - I| = {ortho:.3g}, "
+                f"|det R - 1| = {det:.3g}, tolerance {tol:g}: a scale, a shear or a reflection)")
+    if bottom > tol:
+        return f"not a rigid transform: the last row is {_row(T[3])}, not 0 0 0 1"
+    return None
+
+
+def _row(values: Tensor) -> str:
+    return " ".join(f"{float(v):g}" for v in values)
 
 
 def rotation_angle(R: Tensor) -> Tensor:

@@ -1,8 +1,8 @@
 """labels=segmenter, and the one segmenter inference loop of task=segmentation, crf_search and crf_compare.
 
-segment_frame runs the network on one frame at its own size (normalize_rgbd, predict_logits, softmax); segment
-runs it over a dataset's frames, refusing non-finite depth; SegmenterLabels is the label source built on
-segment_frame, optionally refined by the dense CRF.
+segment_frame runs the network on one frame at its own size (normalize_rgbd, predict_logits, softmax), refusing
+non-finite logits as the checkpoint's fault; segment runs it over a dataset's frames, refusing non-finite depth as
+the frame's; SegmenterLabels is the label source built on segment_frame, optionally refined by the dense CRF.
 """
 
 from __future__ import annotations
@@ -17,9 +17,10 @@ import torch
 from torch import Tensor, nn
 from tqdm import tqdm
 
+from semmap.classes import NUM_CLASSES
 from semmap.data.transforms import normalize_rgbd
 from semmap.errors import ConfigError, DataError
-from semmap.models.checkpoint import load_segmenter
+from semmap.models.checkpoint import checkpoint_of, load_segmenter
 from semmap.models.inference import predict_logits, predict_logits_and_features
 from semmap.types import LabelPrediction, RGBDFrame
 
@@ -50,7 +51,10 @@ def prepare_net(net: nn.Module, device: str | torch.device) -> nn.Module:
 def segment_frame(net: nn.Module, frame: RGBDFrame, *, max_depth: float, device: str | torch.device = "cpu",
                   features: bool = False) -> Segmentation:
     """The net (on `device`, see prepare_net) on one frame: rgbd = normalize_rgbd(rgb, depth, max_depth), logits
-    bilinear to the frame (predict_logits), softmax; the penultimate features too when `features`."""
+    bilinear to the frame (predict_logits), softmax; the penultimate features too when `features`.
+
+    Logits holding NaN or inf from a finite input (predict_logits refuses a non-finite one) are the network's
+    fault: DataError naming its checkpoint (semmap.models.checkpoint.checkpoint_of), never a wrong softmax."""
     rgbd = normalize_rgbd(frame.rgb, frame.depth, max_depth)[None].to(device)
     rgbd = rgbd.contiguous(memory_format=torch.channels_last)
     start = time.perf_counter()
@@ -62,6 +66,10 @@ def segment_frame(net: nn.Module, frame: RGBDFrame, *, max_depth: float, device:
     if logits.is_cuda:
         torch.cuda.synchronize()
     ms = 1000 * (time.perf_counter() - start)
+    if not bool(torch.isfinite(logits).all()):
+        where = f"{frame.scene}/{frame.frame_id}"
+        raise DataError(checkpoint_of(net), f"the network gives NaN/inf logits on frame {where} (whose input is "
+                                            "finite): its weights hold NaN/inf or overflow")
     probs = logits[0].float().softmax(dim=0).cpu()
     return Segmentation(frame, probs, None if feats is None else feats[0].cpu().contiguous(), ms)
 
@@ -84,8 +92,9 @@ def segment(net: nn.Module, dataset, indices: Sequence[int] | None = None, *, ma
     DataError naming its file (frame_source).
     """
     net = prepare_net(net, device)
+    # progress: a bar on a terminal only (disable=None), so an error in a log or pipe stays one line
     for i in tqdm(range(len(dataset)) if indices is None else indices, desc=desc, unit="frame",
-                  disable=not progress):
+                  disable=None if progress else True):
         frame = dataset[i]
         if not bool(torch.isfinite(frame.depth).all()):
             raise DataError(frame_source(dataset, i), "depth holds non-finite values (NaN or inf)")
@@ -116,7 +125,7 @@ class SegmenterLabels:
         if threads:
             torch.set_num_threads(int(threads))
         if ckpt_path:
-            net, self.meta = load_segmenter(ckpt_path)
+            net, self.meta = load_segmenter(ckpt_path, num_classes=NUM_CLASSES)
             self.net = prepare_net(net, self.device)
             log.info("segmenter %s (%s), CRF iterations %d", ckpt_path, self.meta.get("arch"), self.iterations)
 

@@ -13,6 +13,17 @@ from semmap.utils.io import atomic_path, require_file
 
 META_KEY = "semmap"          # where our metadata sits in a checkpoint (Lightning's or our own)
 BUILDERS_MODULE = "semmap.models.builders"
+SOURCE_ATTR = "checkpoint_path"  # load_segmenter records the file on the net: errors about its outputs name it
+
+
+def checkpoint_of(net: nn.Module, default: str = "the segmenter") -> str:
+    """The checkpoint file `net` was loaded from (load_segmenter), for errors that are the network's."""
+    return str(getattr(net, SOURCE_ATTR, None) or default)
+
+
+def non_finite_tensors(named) -> list[str]:
+    """Names of the floating-point tensors of (name, tensor) pairs that hold NaN or inf."""
+    return [name for name, t in named if torch.is_floating_point(t) and not bool(torch.isfinite(t).all())]
 
 
 def segmenter_meta(net: nn.Module, *, max_depth: float, image_size=None, prefix: str = "", **extra) -> dict:
@@ -60,7 +71,9 @@ def load_segmenter(path: str | Path, map_location="cpu", *, num_classes: int | N
     """Rebuild the plain network of a checkpoint written by our training; returns (net in eval mode, metadata).
 
     metadata: {'arch', 'builder', 'kwargs', 'num_classes', 'in_channels', 'max_depth', 'image_size', ...}.
-    Given num_classes / in_channels, a checkpoint with other values is refused. Any problem -> DataError(path).
+    Given num_classes / in_channels, a checkpoint with other values is refused; so is one whose weights or
+    batch-norm statistics hold NaN or inf (a diverged training run). Any problem -> DataError(path). The net
+    remembers `path` (checkpoint_of), so inference can blame non-finite outputs on the checkpoint.
     """
     checkpoint = read_checkpoint(path, map_location)
     meta = dict(checkpoint[META_KEY])
@@ -75,6 +88,12 @@ def load_segmenter(path: str | Path, map_location="cpu", *, num_classes: int | N
     except RuntimeError as error:
         lines = [line.strip() for line in str(error).splitlines() if line.strip()]
         raise DataError(path, f"weights do not fit the {meta['arch']} it names: {' '.join(lines[1:3])[:300]}") from None
+    tensors = [*net.named_parameters(), *net.named_buffers()]
+    bad = non_finite_tensors(tensors)
+    if bad:
+        raise DataError(path, f"holds NaN/inf weights ({len(bad)} of {len(tensors)} tensors, e.g. {bad[0]}): "
+                              "the training that wrote it diverged")
+    setattr(net, SOURCE_ATTR, str(path))
     meta["epoch"], meta["global_step"] = checkpoint.get("epoch"), checkpoint.get("global_step")
     return net.eval().to(map_location if isinstance(map_location, (str, torch.device)) else "cpu"), meta
 

@@ -53,12 +53,8 @@ def check_same_split(metas: list[dict], paths: list, split: str | None) -> None:
 
 
 def run(cfg: DictConfig, output_dir: Path) -> dict:
-    paths = list(cfg.get("ckpt_paths") or [])
-    if not paths:
-        raise ConfigError("ckpt_paths must list the checkpoints: task=compare_models ckpt_paths=[a.ckpt,b.ckpt]")
+    paths = list(cfg.ckpt_paths)  # one or more, as many as task.names: semmap.tasks.settings
     names = list(cfg.task.get("names") or [])
-    if names and len(names) != len(paths):
-        raise ConfigError(f"task.names has {len(names)} entries for {len(paths)} checkpoints")
     models = [load_segmenter(p, num_classes=NUM_CLASSES) for p in paths]  # fail early on a bad file
     check_same_split([meta for _, meta in models], paths, cfg.task.get("split"))
     dataset, scenes = select_split(instantiate(cfg.data.dataset), models[0][1], cfg.task.get("split"), paths[0])

@@ -117,9 +117,6 @@ def compare_figure(report: dict, path: Path) -> Path:
 
 
 def run(cfg: DictConfig, output_dir: Path) -> dict:
-    if not cfg.get("ckpt_path"):
-        raise ConfigError("ckpt_path must be set: python evaluate.py task=crf_compare ckpt_path=CKPT data=... ")
-    check_iterations(cfg.crf.iterations)
     iterations = compare_iterations(cfg.task.iterations)
     net, meta = load_segmenter(cfg.ckpt_path, num_classes=NUM_CLASSES)
     dataset, _ = split_dataset(cfg.task.get("split"), meta, instantiate(cfg.data.dataset), checkpoint=cfg.ckpt_path)

@@ -166,17 +166,10 @@ def search_figure(trials: list[dict], path: Path, no_crf: float | None = None) -
 
 
 def run(cfg: DictConfig, output_dir: Path) -> dict:
-    if not cfg.get("ckpt_path"):
-        raise ConfigError("ckpt_path must be set: python evaluate.py task=crf_search ckpt_path=CKPT ...")
-    search = cfg.crf.search
+    search = cfg.crf.search  # ckpt_path, crf.iterations >= 1, search.name and .samples: semmap.tasks.settings
     name = str(search.name)
-    if not name.replace("_", "").replace("-", "").isalnum():
-        raise ConfigError(f"crf.search.name must be a plain file name (letters, digits, _ or -), got {name!r}")
     iterations = check_iterations(cfg.crf.iterations)
-    if iterations == 0:
-        raise ConfigError("crf.iterations=0 leaves the output unchanged; search at the iterations you will use")
     ranges = check_ranges(search.ranges)
-    candidates({}, ranges, search.samples)  # checks crf.search.samples
     net, meta = load_segmenter(cfg.ckpt_path, num_classes=NUM_CLASSES)
     dataset = instantiate(cfg.data.dataset)
     if not dataset.has_labels:

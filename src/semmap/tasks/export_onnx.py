@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import sys
 from pathlib import Path
 
@@ -16,7 +17,7 @@ from semmap.errors import ConfigError, DataError
 from semmap.export.onnx import compare, dynamic_dims, export_onnx, ort_session
 from semmap.models.checkpoint import load_segmenter
 from semmap.models.inference import Predictor, check_input
-from semmap.utils.io import write_json_atomic
+from semmap.utils.io import atomic_path, write_json_atomic
 
 log = logging.getLogger(__name__)
 
@@ -43,38 +44,58 @@ def frame_inputs(dataset, count: int, max_depth: float) -> tuple[list[torch.Tens
     return inputs, names
 
 
+def largest(values) -> float:
+    """max of the values, NaN if any is NaN (Python's max keeps or drops a NaN depending on where it stands)."""
+    values = [float(v) for v in values]
+    return float("nan") if any(math.isnan(v) for v in values) else max(values)
+
+
+def refuse_non_finite(checks: dict, ckpt_path) -> None:
+    """PyTorch logits holding NaN or inf on finite inputs are the checkpoint's failure: DataError naming it."""
+    for what, check in checks.items():
+        bad = check["non_finite"]["pytorch"]
+        if bad:
+            raise DataError(str(ckpt_path), f"the network gives NaN/inf logits ({bad} values) on the {what} "
+                                            "inputs of the export check, which are finite: its weights overflow")
+
+
 def run(cfg: DictConfig, output_dir: Path) -> dict:
     if not cfg.get("ckpt_path"):
         raise ConfigError("ckpt_path must be set: python evaluate.py task=export_onnx ckpt_path=CKPT output_dir=DIR")
-    net, meta = load_segmenter(cfg.ckpt_path, num_classes=NUM_CLASSES)
-    predictor = Predictor(net).eval()
-    h, w = (int(v) for v in cfg.task.trace_size)
-    path = export_onnx(predictor, output_dir / "model.onnx", torch.zeros(1, 4, h, w), opset=int(cfg.task.opset))
-    session = ort_session(path, threads=int(cfg.task.threads))
-    torch.set_num_threads(int(cfg.task.threads))
-
     if cfg.task.reference not in ("float64", "float32"):
         raise ConfigError(f"task.reference must be float64 or float32, got {cfg.task.reference!r}")
-    float64 = cfg.task.reference == "float64"
-    checks = {"random": compare(predictor, session, random_inputs(cfg.task.random_shapes, seed=int(cfg.seed or 0)),
-                                float64=float64)}
-    if int(cfg.task.frames) > 0:
-        inputs, names = frame_inputs(instantiate(cfg.data.dataset), int(cfg.task.frames), meta["max_depth"])
-        for x in inputs:
-            check_input(net, x)
-        checks["frames"] = compare(predictor, session, inputs, float64=float64)
-        checks["frames"]["frames"] = names
-    worst = max(c["max_abs_diff"] for c in checks.values())
+    net, meta = load_segmenter(cfg.ckpt_path, num_classes=NUM_CLASSES)  # NaN/inf weights: DataError(ckpt_path)
+    predictor = Predictor(net).eval()
+    h, w = (int(v) for v in cfg.task.trace_size)
+    path = output_dir / "model.onnx"
+    # model.onnx appears only once its checks ran: a checkpoint or frame that fails them leaves none behind
+    with atomic_path(path) as tmp:
+        export_onnx(predictor, tmp, torch.zeros(1, 4, h, w), opset=int(cfg.task.opset))
+        session = ort_session(tmp, threads=int(cfg.task.threads))
+        torch.set_num_threads(int(cfg.task.threads))
+
+        float64 = cfg.task.reference == "float64"
+        checks = {"random": compare(predictor, session,
+                                    random_inputs(cfg.task.random_shapes, seed=int(cfg.seed or 0)), float64=float64)}
+        if int(cfg.task.frames) > 0:
+            inputs, names = frame_inputs(instantiate(cfg.data.dataset), int(cfg.task.frames), meta["max_depth"])
+            for x in inputs:
+                check_input(net, x)
+            checks["frames"] = compare(predictor, session, inputs, float64=float64)
+            checks["frames"]["frames"] = names
+        refuse_non_finite(checks, cfg.ckpt_path)
+        dims, file_mb = dynamic_dims(tmp), tmp.stat().st_size / 2 ** 20
+    worst = largest(c["max_abs_diff"] for c in checks.values())  # NaN (onnxruntime gave NaN/inf) fails
     agreement = min(c["argmax_agreement"] for c in checks.values())
-    passed = worst < float(cfg.task.max_abs_diff) and agreement >= float(cfg.task.min_argmax_agreement)
+    passed = bool(worst < float(cfg.task.max_abs_diff) and agreement >= float(cfg.task.min_argmax_agreement))
     report = {"onnx": str(path), "checkpoint": str(cfg.ckpt_path), "arch": meta["arch"],
               "onnx_max_abs_diff": worst, "onnx_argmax_agreement": agreement, "passed": passed,
               "reference": checks["random"]["reference"],
-              "float32_max_abs_diff": max(c["float32"]["max_abs_diff"] for c in checks.values()),
+              "float32_max_abs_diff": largest(c["float32"]["max_abs_diff"] for c in checks.values()),
               "float32_argmax_agreement": min(c["float32"]["argmax_agreement"] for c in checks.values()),
               "thresholds": {"max_abs_diff": float(cfg.task.max_abs_diff),
                              "min_argmax_agreement": float(cfg.task.min_argmax_agreement)},
-              "dims": dynamic_dims(path), "opset": int(cfg.task.opset), "file_mb": path.stat().st_size / 2 ** 20,
+              "dims": dims, "opset": int(cfg.task.opset), "file_mb": file_mb,
               "data": cfg.data.name, **checks}
     write_json_atomic(output_dir / "report.json", report)
     print(f"{path}: against {report['reference']}: max |logit diff| {worst:.2e}, argmax agreement "

@@ -34,7 +34,7 @@ def format_summary(report: dict) -> str:
 
 def run(cfg: DictConfig, output_dir: Path) -> dict:
     dataset = instantiate(cfg.data.dataset)
-    report = summarize(dataset)
+    report = summarize(dataset, cfg.task.get("progress"))  # null: a progress bar where stderr is a terminal
     frames = [dataset[i] for i in sample_indices(len(dataset), int(cfg.task.sheet_frames))]
     if frames:
         sheet = contact_sheet(frames, output_dir / "contact_sheet.png")

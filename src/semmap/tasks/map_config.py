@@ -1,4 +1,6 @@
-"""task=maps' settings: the maps the config asks for (report key -> builder config), scenes, numeric checks."""
+"""task=maps' settings: the maps the config asks for (report key -> builder config), and its scenes.
+
+Their values are checked once, with every other setting, by semmap.tasks.settings."""
 
 from __future__ import annotations
 
@@ -18,26 +20,24 @@ def map_configs(cfg_map: DictConfig) -> dict[str, DictConfig]:
     builders = cfg_map.builders
     resolutions = [float(r) for r in cfg_map.resolutions]
     configs: dict[str, DictConfig] = {}
+    methods = "[" + ", ".join(str(m) for m in cfg_map.methods) + "]"
     for method in cfg_map.methods:
         if method not in builders:
-            raise ConfigError(f"map.methods: unknown method {method!r}; known: {', '.join(builders)} "
+            raise ConfigError(f"map.methods={methods}: unknown method {method!r}; known: {', '.join(builders)} "
                               "(or add your own map under map.extra)")
         node = builders[method]
         if "resolution" not in node:
             configs[method] = node
             continue
-        if not resolutions:
-            raise ConfigError(f"map.methods has {method} but map.resolutions is empty")
-        for r in resolutions:
-            if not r > 0:
-                raise ConfigError(f"map.resolutions must be positive, got {r}")
+        for r in resolutions:  # each > 0, at least one: semmap.tasks.settings
             configs[f"{method}_{r:g}"] = OmegaConf.merge(node, {"resolution": r})
     for key, node in (cfg_map.get("extra") or {}).items():
         if not OmegaConf.is_dict(node) or "_target_" not in node:
             raise ConfigError(f"map.extra.{key} must be a config with a _target_ (the map's class), got {node!r}")
         configs[str(key)] = node
     if not configs:
-        raise ConfigError("map.methods is empty and map.extra adds no map: there is nothing to build")
+        raise ConfigError(f"map.methods={methods}: there is nothing to build (map.extra adds no map either); "
+                          f"name one or more of {', '.join(builders)}")
     return configs
 
 
@@ -51,31 +51,3 @@ def choose_scenes(cfg_task: DictConfig, dataset, label_source) -> list[str]:
     if missing:
         raise ConfigError(f"scene(s) {missing} are not in data={dataset.__class__.__name__} (scenes: {dataset.scenes})")
     return scenes
-
-
-NUMBERS = {"map": ("rescale", "crop", "skip", "keyframe_every", "min_depth", "max_depth", "max_range", "max_jump_m",
-                   "max_jump_deg"),
-           "task": ("inference_eval_frames", "heldout_frames", "gt_voxel", "gt_every", "match_radius", "point_voxel")}
-MAY_BE_NULL = {"task.inference_eval_frames", "task.heldout_frames", "task.threads"}
-
-
-def check_numbers(cfg: DictConfig) -> None:
-    """Refuse non-numeric values of the task's numeric keys up front, naming the key."""
-    def check(name: str, value) -> None:
-        if value is None and name in MAY_BE_NULL:
-            return
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            try:
-                float(value)
-            except (TypeError, ValueError):
-                raise ConfigError(f"{name} must be a number, got {value!r}") from None
-
-    for group, keys in NUMBERS.items():
-        for key in keys:
-            if key in cfg[group]:
-                check(f"{group}.{key}", cfg[group][key])
-    resolutions = cfg.map.resolutions
-    if not OmegaConf.is_list(resolutions) or not len(resolutions):
-        raise ConfigError(f"map.resolutions must be a list of sizes in metres, got {resolutions!r}")
-    for r in resolutions:
-        check("map.resolutions", r)

@@ -9,6 +9,7 @@ This module reads the config and writes files; the work is semmap.pipeline's.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 from collections import Counter
@@ -25,9 +26,9 @@ from semmap.evaluation.maps import Score2D
 from semmap.mapping.multi_view_stats import accuracy_of
 from semmap.pipeline import (BuildStats, GridSettings, MatchSettings, Observer, TrackKeypoints, View,
                              build_maps, combined_block, evenly, gt_cloud, method_block, score_maps, select_frames)
-from semmap.tasks.map_config import check_numbers, choose_scenes, map_configs
+from semmap.tasks.map_config import choose_scenes, map_configs
 from semmap.tasks.map_report import write_report
-from semmap.utils.io import write_json_atomic
+from semmap.utils.io import atomic_dir, write_json_atomic
 
 log = logging.getLogger(__name__)
 
@@ -47,7 +48,11 @@ def build_scene_maps(configs: dict[str, DictConfig], track) -> dict:
 
 
 def export_maps(maps: dict, folder: Path) -> dict[str, dict]:
-    """Each map's files (its own export), their names and sizes; the first file is the map's own format."""
+    """Each map's files (its own export), their names and sizes; the first file is the map's own format.
+
+    task=maps exports into a hidden staging folder (maps_output) that replaces DIR/maps only once every
+    scene's maps are written, so DIR/maps holds one run's complete set or nothing.
+    """
     files = {}
     for key, m in maps.items():
         paths = m.export(folder, key)
@@ -56,8 +61,32 @@ def export_maps(maps: dict, folder: Path) -> dict[str, dict]:
     return files
 
 
-def map_scene(cfg: DictConfig, configs: dict, frames, track, label_source, output_dir: Path, folder: str | None):
-    """Build, export, score and draw the maps of one scene; returns its report and its maps' 2D scores."""
+@contextlib.contextmanager
+def maps_output(output_dir: Path, export: bool):
+    """Where a run exports its maps: a fresh hidden folder DIR/.maps.tmp-<pid>-<hex> that takes the place of
+    DIR/maps (the old set removed) when the block succeeds, and is removed when it fails; stale ones of killed
+    runs are removed first (semmap.utils.io.atomic_dir). Yields None when the run exports nothing (task.export
+    false: DIR/maps is left as it is)."""
+    if not export:
+        yield None
+        return
+    with atomic_dir(output_dir / "maps") as staging:
+        yield staging
+
+
+def map_files(staging: Path | None) -> list[str]:
+    """The files a run exported, as paths relative to the run folder once in place: maps/[scene/]name."""
+    if staging is None:
+        return []
+    return sorted(f"maps/{p.relative_to(staging).as_posix()}" for p in staging.rglob("*") if p.is_file())
+
+
+def map_scene(cfg: DictConfig, configs: dict, frames, track, label_source, output_dir: Path, folder: str | None,
+              maps_root: Path | None = None):
+    """Build, export, score and draw the maps of one scene; returns its report and its maps' 2D scores.
+
+    The maps are exported under maps_root (default DIR/maps), in its subfolder `folder` when given.
+    """
     cfg_map, cfg_task = cfg.map, cfg.task
     progress = bool(cfg_task.progress)
     chosen = select_frames(track, float(cfg_map.max_jump_m), float(cfg_map.max_jump_deg),
@@ -74,7 +103,8 @@ def map_scene(cfg: DictConfig, configs: dict, frames, track, label_source, outpu
         i, (frames[i].height, frames[i].width), grid)) for i in chosen.inference)
     build = build_maps(tqdm(observations, total=len(chosen.inference), desc=f"building maps ({scene})",
                             unit="frame", disable=not progress), maps, stats=BuildStats())
-    maps_folder = output_dir / "maps" if folder is None else output_dir / "maps" / folder
+    maps_root = output_dir / "maps" if maps_root is None else maps_root
+    maps_folder = maps_root if folder is None else maps_root / folder
     files = export_maps(maps, maps_folder) if cfg_task.export else {}
     eval_inf = evenly(chosen.inference, cfg_task.inference_eval_frames)
     eval_held = evenly(chosen.heldout, cfg_task.heldout_frames)
@@ -100,16 +130,14 @@ def map_scene(cfg: DictConfig, configs: dict, frames, track, label_source, outpu
 
 
 def run(cfg: DictConfig, output_dir: Path) -> dict:
-    check_numbers(cfg)
-    if cfg.task.get("threads"):
+    if cfg.task.get("threads"):  # the settings were checked at the entry point (semmap.tasks.settings)
         torch.set_num_threads(int(cfg.task.threads))
-    map_configs(cfg.map)  # bad map names fail before any data is loaded
     return build_and_evaluate(cfg, instantiate(cfg.data.dataset), Path(output_dir))
 
 
 def build_and_evaluate(cfg: DictConfig, dataset, output_dir: Path) -> dict:
-    """The body of task=maps on a ready dataset (anything with scenes, select_scenes, has_labels, frames)."""
-    check_numbers(cfg)
+    """The body of task=maps on a ready dataset (anything with scenes, select_scenes, has_labels, frames), for
+    settings already checked (semmap.tasks.setting_checks.check_settings)."""
     configs = map_configs(cfg.map)
     if not dataset.has_labels:
         raise ConfigError(f"data={cfg.data.name} has no ground-truth labels: task=maps evaluates against them")
@@ -119,33 +147,36 @@ def build_and_evaluate(cfg: DictConfig, dataset, output_dir: Path) -> dict:
     scenes = choose_scenes(cfg.task, dataset, label_source)
     pose_source = instantiate(cfg.poses.source)
     per_scene, blocks, merged, counts = {}, {}, {}, Counter()
-    for scene in scenes:
-        frames = dataset.select_scenes([scene])
-        track = pose_source.run(frames, progress=bool(cfg.task.progress))
-        report, scores, chosen = map_scene(cfg, configs, frames, track, label_source, output_dir,
-                                           None if len(scenes) == 1 else scene)
-        per_scene[scene] = report
-        for key, block in report["methods"].items():
-            blocks.setdefault(key, []).append(block)
-            inf, held = merged.get(key, (Score2D(), Score2D()))
-            merged[key] = (inf.merge(scores[key].inference), held.merge(scores[key].heldout))
-        counts.update({"frames": len(frames), "inference": len(chosen.inference), "heldout": len(chosen.heldout)})
-        counts.update({f"skipped_{k}": v for k, v in chosen.skipped.items()})
-        log.info("scene %s done", scene)
-    methods = {key: combined_block(blocks[key], *merged[key]) for key in configs if key in blocks}
-    report = {"task": "maps", "data": cfg.data.name, "poses": cfg.poses.name, "labels": cfg.labels.name,
-              "labels_config": OmegaConf.to_container(cfg.labels, resolve=True),
-              "parameters": {"w": getattr(label_source, "width", None), "r": float(cfg.map.rescale),
-                             "c": float(cfg.map.crop), "s": int(cfg.map.skip),
-                             "I": getattr(label_source, "iterations", None)},
-              "resolutions": [float(r) for r in cfg.map.resolutions],
-              "ray_casting": "exact" if not cfg.map.get("coherence") else "coherent",
-              "scenes": list(per_scene), "frames": dict(counts), "methods": methods, "per_scene": per_scene}
-    if cfg.task.figures:
-        from semmap.evaluation.map_figures import resolution_plot
+    with maps_output(output_dir, bool(cfg.task.export)) as staging:  # DIR/maps: this run's whole set or nothing
+        for scene in scenes:
+            frames = dataset.select_scenes([scene])
+            track = pose_source.run(frames, progress=bool(cfg.task.progress))
+            report, scores, chosen = map_scene(cfg, configs, frames, track, label_source, output_dir,
+                                               None if len(scenes) == 1 else scene, maps_root=staging)
+            per_scene[scene] = report
+            for key, block in report["methods"].items():
+                blocks.setdefault(key, []).append(block)
+                inf, held = merged.get(key, (Score2D(), Score2D()))
+                merged[key] = (inf.merge(scores[key].inference), held.merge(scores[key].heldout))
+            counts.update({"frames": len(frames), "inference": len(chosen.inference), "heldout": len(chosen.heldout)})
+            counts.update({f"skipped_{k}": v for k, v in chosen.skipped.items()})
+            log.info("scene %s done", scene)
+        methods = {key: combined_block(blocks[key], *merged[key]) for key in configs if key in blocks}
+        report = {"task": "maps", "data": cfg.data.name, "poses": cfg.poses.name, "labels": cfg.labels.name,
+                  "labels_config": OmegaConf.to_container(cfg.labels, resolve=True),
+                  "parameters": {"w": getattr(label_source, "width", None), "r": float(cfg.map.rescale),
+                                 "c": float(cfg.map.crop), "s": int(cfg.map.skip),
+                                 "I": getattr(label_source, "iterations", None)},
+                  "resolutions": [float(r) for r in cfg.map.resolutions],
+                  "ray_casting": "exact" if not cfg.map.get("coherence") else "coherent",
+                  "scenes": list(per_scene), "frames": dict(counts), "methods": methods, "per_scene": per_scene,
+                  "map_files": map_files(staging)}  # DIR/maps holds exactly these (task.export false: none)
+        if cfg.task.figures:
+            from semmap.evaluation.map_figures import resolution_plot
 
-        report["figures"] = {"accuracy_vs_resolution": resolution_plot(report, output_dir / "accuracy_vs_resolution.png")}
-        report["figures"].update(per_scene[scenes[0]].get("figures", {}))
+            plot = resolution_plot(report, output_dir / "accuracy_vs_resolution.png")
+            report["figures"] = {"accuracy_vs_resolution": plot}
+            report["figures"].update(per_scene[scenes[0]].get("figures", {}))
     write_json_atomic(output_dir / "report.json", report)
     write_report(report, output_dir)
     for key, b in methods.items():

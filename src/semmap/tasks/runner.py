@@ -3,19 +3,23 @@
 from __future__ import annotations
 
 import logging
+import os
 import sys
 from pathlib import Path
 from typing import Callable
 
+from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import MissingMandatoryValue, OmegaConfBaseException
 
 from semmap.errors import ConfigError, SemmapError
+from semmap.tasks.setting_checks import check_settings
 from semmap.utils.io import write_text_atomic
 
 log = logging.getLogger(__name__)
 USER_ERROR = 2
 _task_started = False
+_checked = False  # CheckSettings validated the job about to run
 
 
 def output_dir() -> Path:
@@ -41,30 +45,51 @@ def user_error_message(error: BaseException) -> str | None:
     return None
 
 
-def missing_keys(cfg, prefix: str = "") -> list[str]:
-    """Dotted keys whose value is ??? (not through interpolations, which point at them)."""
-    found = []
-    for key in cfg.keys() if isinstance(cfg, DictConfig) else range(len(cfg)):
-        path = f"{prefix}{key}"
-        if OmegaConf.is_missing(cfg, key):
-            found.append(path)
-            continue
-        node = cfg._get_node(key)
-        if not OmegaConf.is_interpolation(cfg, key) and OmegaConf.is_config(node):
-            found += missing_keys(node, path + ".")
-    return found
+def exit_on_user_error(error: BaseException) -> None:
+    """A user's error becomes one line on stderr and exit status 2; anything else (a bug) is raised again."""
+    message = user_error_message(error)
+    if message is None:
+        raise error
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(USER_ERROR)
+
+
+class CheckSettings(Callback):
+    """The one validation of a run's settings (semmap.tasks.settings), before Hydra makes the run folder or writes
+    anything in it. Named in configs/{train,evaluate}.yaml under hydra.callbacks."""
+
+    def on_run_start(self, config: DictConfig, **kwargs) -> None:
+        self._check(config)
+
+    def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
+        self._check(config)  # the settings every job shares, before the sweep folder is made
+
+    def on_job_start(self, config: DictConfig, **kwargs) -> None:
+        from hydra.types import RunMode
+
+        if OmegaConf.select(config, "hydra.mode") == RunMode.MULTIRUN:
+            self._check(config)  # each job's own values (the swept ones)
+
+    @staticmethod
+    def _check(config: DictConfig) -> None:
+        global _checked
+        try:
+            check_settings(config)
+        except Exception as error:  # noqa: BLE001 - user errors become one line; bugs keep their traceback
+            exit_on_user_error(error)
+        _checked = True
 
 
 def run_task(cfg: DictConfig):
     """Resolve and save the config, then call cfg.task.run(cfg, output_dir)."""
-    global _task_started
+    global _task_started, _checked
     _task_started = True
     from hydra.utils import instantiate
 
     try:
-        missing = missing_keys(cfg)
-        if missing:
-            raise ConfigError(f"{', '.join(missing)} must be set, e.g. on the command line: {missing[0]}=...")
+        if not _checked:  # called without the CheckSettings callback: validate here, before anything is written
+            check_settings(cfg)
+        _checked = False
         out = output_dir()
         out.mkdir(parents=True, exist_ok=True)
         OmegaConf.resolve(cfg)
@@ -76,18 +101,80 @@ def run_task(cfg: DictConfig):
         task: Callable = instantiate(cfg.task.run)
         return task(cfg, out)
     except Exception as error:  # noqa: BLE001 - user errors become one line; bugs keep their traceback
-        message = user_error_message(error)
-        if message is None:
-            raise
-        print(f"error: {message}", file=sys.stderr)
-        sys.exit(USER_ERROR)
+        exit_on_user_error(error)
+
+
+def _caused_by_semmap(error: BaseException | None) -> bool:
+    seen = set()
+    while error is not None and id(error) not in seen:
+        seen.add(id(error))
+        if isinstance(error, SemmapError):
+            return True
+        error = error.__cause__ or error.__context__
+    return False
+
+
+def hydra_error_message(error: BaseException) -> str | None:
+    """One line for Hydra's own errors before a task starts (an unknown group option, a bad override), or None."""
+    from hydra.errors import HydraException, MissingConfigException
+
+    if not isinstance(error, (HydraException, OmegaConfBaseException)):
+        return None
+    lines = []
+    for line in str(error).splitlines():
+        line = line.strip()
+        if line.startswith(("Available options", "Config search path", "full_key:", "object_type=", "reference_type=")):
+            break
+        if line:
+            lines.append(line.rstrip("."))
+    message = "; ".join(lines) or type(error).__name__
+    override = getattr(error, "override", None)
+    if override:
+        message = f"cannot parse the override {override}: {message}"
+    options = getattr(error, "options", None)
+    if isinstance(error, MissingConfigException) and options:
+        message += f" (available: {', '.join(options)})"
+    return message
+
+
+def check_arguments(argv: list[str]) -> None:
+    """Hydra's command-line flags, parsed as Hydra will: an unknown flag is a ConfigError, not a usage dump."""
+    try:
+        from hydra._internal.utils import get_args_parser
+    except ImportError:  # another Hydra: it parses (and reports) its flags itself
+        return
+    parser = get_args_parser()
+
+    def refuse(message: str):
+        raise ConfigError(f"{message} (python {Path(sys.argv[0]).name} --help lists the flags)")
+
+    parser.error = refuse
+    parser.parse_args(argv)
 
 
 def guarded_main(hydra_main: Callable[[], object]) -> None:
-    """Run a @hydra.main function; Hydra's own errors (bad override, unknown key) also exit with status 2."""
+    """Run a @hydra.main function; Hydra's own errors (bad override, unknown key) also exit with status 2, in one
+    line: HYDRA_FULL_ERROR makes Hydra raise them here rather than print them over several lines."""
+    global _task_started, _checked
+    _task_started = _checked = False
+    before = os.environ.get("HYDRA_FULL_ERROR")
+    os.environ["HYDRA_FULL_ERROR"] = "1"
     try:
+        check_arguments(sys.argv[1:])
         hydra_main()
     except SystemExit as stop:
         if stop.code not in (0, None) and not _task_started:
             sys.exit(USER_ERROR)
         raise
+    except Exception as error:  # noqa: BLE001 - Hydra's errors become one line; bugs keep their traceback
+        ours = user_error_message(error) if _caused_by_semmap(error) else None
+        message = None if _task_started else ours or hydra_error_message(error) or user_error_message(error)
+        if message is None:
+            raise
+        print(f"error: {message}", file=sys.stderr)
+        sys.exit(USER_ERROR)
+    finally:
+        if before is None:
+            os.environ.pop("HYDRA_FULL_ERROR", None)
+        else:
+            os.environ["HYDRA_FULL_ERROR"] = before

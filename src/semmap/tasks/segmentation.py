@@ -88,7 +88,7 @@ def evaluate_frames(net: nn.Module, dataset: RGBDDataset, *, max_depth: float, r
             start = time.perf_counter()
             try:
                 refined = refine(probs, rgb8)
-            except SemmapError as error:  # e.g. NaN network output: say which frame
+            except SemmapError as error:  # say which frame (NaN logits never get here: segment blames the checkpoint)
                 raise SemmapError(f"{frame_source(dataset, i)}: {error}") from None
             result.ms_refine.append(1000 * (time.perf_counter() - start))
             preds["refined"] = predicted_labels(refined, dim=0)
@@ -180,8 +180,6 @@ def build_refine(cfg: DictConfig) -> Refine | None:
 
 
 def run(cfg: DictConfig, output_dir: Path) -> dict:
-    if not cfg.get("ckpt_path"):
-        raise ConfigError("ckpt_path must be set: python evaluate.py task=segmentation ckpt_path=CKPT ...")
     net, meta = load_segmenter(cfg.ckpt_path, num_classes=NUM_CLASSES)
     dataset, scenes = select_split(instantiate(cfg.data.dataset), meta, cfg.task.get("split"), cfg.ckpt_path)
     if not dataset.has_labels:

@@ -85,7 +85,6 @@ def format_summary(report: dict) -> str:
 
 
 def run(cfg: DictConfig, output_dir: Path) -> dict:
-    check_evaluation(cfg.align, cfg.max_dt, cfg.rpe_delta)  # before tracking, which takes long
     dataset = instantiate(cfg.data.dataset)
     if len(dataset) == 0:
         raise DataError(getattr(dataset, "root", "dataset"), "holds no frames to track")

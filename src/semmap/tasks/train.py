@@ -29,6 +29,44 @@ def check_resume(path: str | Path, net) -> Path:
     return path
 
 
+def run_outputs(output_dir: Path, logger) -> list[Path]:
+    """The folders a training run fills: DIR/checkpoints and the logger's folder (DIR/tensorboard), those inside
+    the run folder only."""
+    folders = [output_dir / "checkpoints"]
+    log_dir = getattr(logger, "log_dir", None) if logger else None
+    if log_dir and Path(log_dir).resolve() != output_dir.resolve() and \
+            Path(log_dir).resolve().is_relative_to(output_dir.resolve()):
+        folders.append(Path(log_dir))
+    return folders
+
+
+def snapshot(folders: list[Path]) -> set[Path]:
+    """Every path under the folders (and the folders themselves) that exists now."""
+    found = set()
+    for folder in folders:
+        if folder.exists():
+            found |= {folder, *folder.rglob("*")}
+    return found
+
+
+def remove_new(folders: list[Path], before: set[Path]) -> list[Path]:
+    """Remove what appeared under the folders since `before` (snapshot): files, then folders left empty."""
+    removed = []
+    for folder in folders:
+        if not folder.exists():
+            continue
+        paths = sorted({folder, *folder.rglob("*")} - before, key=lambda p: len(p.parts), reverse=True)
+        for path in paths:
+            if path.is_dir() and not path.is_symlink():
+                if not any(path.iterdir()):
+                    path.rmdir()
+                    removed.append(path)
+            else:
+                path.unlink(missing_ok=True)
+                removed.append(path)
+    return removed
+
+
 def _mean(values: list[float]) -> float | None:
     return sum(values) / len(values) if values else None
 
@@ -52,7 +90,18 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     logger = instantiate(cfg.logger, save_dir=str(output_dir)) if cfg.get("logger") else False
     trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=logger, default_root_dir=str(output_dir))
 
-    trainer.fit(module, datamodule=datamodule, ckpt_path=str(ckpt_path) if ckpt_path else None)
+    # A run that fails (bad data, Ctrl-C) before its first step leaves no TensorBoard events or checkpoints
+    outputs = run_outputs(output_dir, logger)
+    before = snapshot(outputs)
+    try:
+        trainer.fit(module, datamodule=datamodule, ckpt_path=str(ckpt_path) if ckpt_path else None)
+    except BaseException:
+        saved = any(p.suffix == ".ckpt" for p in snapshot(outputs[:1]) - before)
+        if not getattr(module, "train_losses", None) and not saved and trainer.is_global_zero:
+            removed = remove_new(outputs, before)
+            log.info("the run failed before its first step; removed what it wrote: %s",
+                     ", ".join(str(p) for p in removed) or "nothing")
+        raise
     checkpoint = trainer.checkpoint_callback
     best = checkpoint.best_model_path if checkpoint is not None else ""
     if cfg.task.get("test", True):

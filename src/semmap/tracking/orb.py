@@ -86,6 +86,7 @@ class OrbTracker(PoseSource):
     """ORB RGB-D front end. Numbers only; see the module docstring for what each stage does."""
 
     name = "orb"
+    provides = frozenset({"keypoints"})  # map points with their keypoint observations (the multi-view map's input)
 
     def __init__(self, extractor: OrbExtractor | None = None, min_depth: float = 0.1, max_depth: float = 8.0,
                  depth_sigma: tuple[float, float] = (0.002, 0.003), search_radius: float = 15.0,

@@ -145,6 +145,7 @@ class PoseSource:
     """Base of the pose sources (settings only): `open()` gives a PoseStream that holds the state of one pass."""
 
     name = "poses"
+    provides: frozenset = frozenset()  # what its tracks give beyond poses ("keypoints": map points and observations)
 
     def open(self, frames: Sequence[RGBDFrame] | None = None) -> PoseStream:
         """A new session. `frames`: the whole sequence, for sources that need it before the first pose
