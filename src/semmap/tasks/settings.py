@@ -104,7 +104,7 @@ RULES: dict[str, Rule] = {
     "crf.search.max_frames": maybe_count, "crf.search.per_scene": count, "crf.search.samples": count,
     "crf.search.seed": integer(), "crf.search.save_to": path(null=True),
     "crf.search.name": text(pattern=r"[A-Za-z0-9_][A-Za-z0-9_.-]*",
-                            kind="a plain name (letters, digits, _ . -; no folders)"),
+                            kind="a plain file name (letters, digits, _ . -; no folder)"),
     "crf.search.ranges.*": pair(positive),
     # maps
     "map.methods": list_of(text()), "map.resolutions": list_of(positive, min_len=1, note="voxel sizes in metres"),
