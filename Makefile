@@ -18,14 +18,14 @@ $(STAMP): pyproject.toml
 
 DEMO_CKPT := $(DEMO_DIR)/train/checkpoints/last.ckpt
 
-# About 8 minutes on 2 cores (plus 2-3 minutes to render the synthetic scenes the first time).
+# About 8 minutes on 2 cores (plus 5-6 minutes to render the fifteen synthetic scenes the first time).
 demo: install
 	$(PY) evaluate.py task=inspect data=synthetic output_dir=$(DEMO_DIR)/inspect
 	$(PY) train.py experiment=mobilenet_rgbd_w05 output_dir=$(DEMO_DIR)/train
 	$(PY) evaluate.py task=segmentation ckpt_path=$(DEMO_CKPT) task.split=test data.every_n=2 \
 		output_dir=$(DEMO_DIR)/segmentation
-	# scene0008_00 is one of the two test scenes of the default split (train 0-5, val 6-7, test 8-9)
-	$(PY) evaluate.py task=maps labels=segmenter ckpt_path=$(DEMO_CKPT) task.scenes=[scene0008_00] poses=orb \
+	# scene0013_00 is one of the five test rooms of the default split (train 0-4, val 5-9, test 10-14)
+	$(PY) evaluate.py task=maps labels=segmenter ckpt_path=$(DEMO_CKPT) task.scenes=[scene0013_00] poses=orb \
 		map.skip=2 task.threads=1 task.inference_eval_frames=6 task.heldout_frames=6 output_dir=$(DEMO_DIR)/maps
 
 test: install

@@ -38,6 +38,9 @@ datamodule:
   scale_area: [0.25, 1.0]  # random rescale by area, then a random crop (the paper's augmentation)
   flip: true
   train_samples_per_epoch: null
+  cache_frames: true     # decoded training frames kept in memory: only the first epoch reads and decodes images
+  split_group: ${oc.select:data.split_group,1}  # val/test take whole runs of this many scenes (synthetic: 5)
+  eval_every_n: 1        # validation and test during training read every n-th frame of their scenes
 
 module:                  # built by the train task with the net, optimizer and scheduler above
   _target_: semmap.lit.segmentation.SegmentationModule
@@ -47,7 +50,8 @@ module:                  # built by the train task with the net, optimizer and s
   image_size: ${data.image_size}
   aux_weight: 0.4        # weight of the auxiliary head's loss (models with aux: true)
   scheduler_interval: step
-  class_weighting: true  # per-class loss inversely proportional to class frequency in the training split
+  class_weighting: true  # per-class loss weights from class frequency in the training split:
+  class_weight_power: 1.0  # weight = frequency ** -power (1 = inverse frequency, 0.5 = its square root)
   log_images: 4          # validation frames shown as TensorBoard panels
   channels_last: true    # NHWC memory format (faster convolutions)
 

@@ -1,11 +1,20 @@
 # @package _global_
-# RGB-D MobileNet w=0.5 (orb-slam-cnn paper, section 3): python train.py experiment=mobilenet_rgbd_w05
-# Small CPU schedule. The paper's: datamodule.batch_size=32 trainer.max_steps=85000 trainer.val_check_interval=5000
+# RGB-D MobileNet w=0.5 (orb-slam-cnn paper, section 3), the CPU demo's recipe: python train.py experiment=mobilenet_rgbd_w05
+# A short schedule that learns fast: one cycle (warm-up, then cosine decay) to a peak LR of 3e-3 with Adam, class
+# weights by the square root of inverse frequency (plain inverse frequency weighted walls and floors 250x below
+# sinks and read floors as tables), training frames decoded once and kept in memory, validation on every 6th
+# frame of the validation rooms. The paper's recipe is experiment=mobilenet_rgbd_w05_paper; a longer CPU schedule
+# is experiment=mobilenet_rgbd_w05_long.
 defaults:
   - override /model: mobilenet_rgbd_w05
+  - override /optimizer: adam
+  - override /scheduler: onecycle
 
 datamodule:
   batch_size: 8
+  eval_every_n: 6
+module:
+  class_weight_power: 0.5
 trainer:
-  max_steps: 200
-  val_check_interval: 100
+  max_steps: 300
+  val_check_interval: 150

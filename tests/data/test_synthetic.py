@@ -92,3 +92,43 @@ def test_interrupted_render_leaves_no_scene(tmp_path, monkeypatch):
     monkeypatch.undo()
     generate_scenes(tmp_path, num_scenes=1, frames_per_scene=2, seed=3, progress=False)
     assert (folder / "scene0000_00" / "COMPLETE").is_file() and not list(folder.glob(".*partial*"))
+
+
+def test_default_split_holds_every_room_kind_in_val_and_test():
+    """The default 15 rooms split in runs of five (split_group): every kind in train, val and test alike."""
+    from semmap.data.datamodule import split_scenes
+    from semmap.data.synthetic.generate import scene_names
+    from semmap.data.synthetic.layout import ROOM_KINDS
+
+    kinds = list(ROOM_KINDS)
+    order = np.random.default_rng(0).permutation(len(kinds))  # generate_scenes' kind of scene k: k % 5
+    kind = {name: kinds[order[k % len(kinds)]] for k, name in enumerate(scene_names(15))}
+    splits = split_scenes(scene_names(15), 0.2, 0.2, group=5)
+    assert splits == {"train": scene_names(5), "val": scene_names(10)[5:], "test": scene_names(15)[10:]}
+    for scenes in splits.values():
+        assert sorted(kind[s] for s in scenes) == sorted(kinds)
+    # fewer than three runs: split scene by scene as before (the tests' five rooms: 3 / 1 / 1)
+    assert split_scenes(scene_names(5), 0.2, 0.2, group=5) == split_scenes(scene_names(5), 0.2, 0.2)
+    assert split_scenes(scene_names(5), 0.2, 0.2, group=5)["test"] == ["scene0004_00"]
+    # twenty rooms: four runs, one each for val and test
+    assert split_scenes(scene_names(20), 0.2, 0.2, group=5)["test"] == scene_names(20)[15:]
+
+
+def test_cached_training_frames_match_decoding_each_time(synthetic):
+    """cache_frames keeps the decoded frames: exactly the crops of reading the files every time."""
+    from semmap.data.datamodule import RGBDDataModule, SegmentationView
+
+    dm = RGBDDataModule(synthetic, batch_size=2, max_depth=10.0, cache_frames=True, eval_every_n=20)
+    frames = dm.frames("train")
+    cached = SegmentationView(frames, dm.augment, 10.0, cache=True)
+    plain = SegmentationView(frames, dm.augment, 10.0)
+    for index in (0, 7, 0):  # the second 0 comes from the cache
+        torch.manual_seed(index)
+        a = cached[index]
+        torch.manual_seed(index)
+        b = plain[index]
+        assert torch.equal(a["label"], b["label"])
+        assert torch.equal(a["rgbd"], b["rgbd"])
+    assert set(cached._cache) == {0, 7}
+    assert dm.train_dataloader().dataset is dm.train_dataloader().dataset  # one cache for every epoch's loader
+    assert len(dm.val_dataloader().dataset) == len(dm.frames("val")) // 20  # every 20th validation frame

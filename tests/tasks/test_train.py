@@ -52,6 +52,23 @@ def test_training_lowers_the_loss_and_beats_chance_on_held_out_frames(trained):
     assert len(present) >= 5
 
 
+# The demo's recipe (experiment=mobilenet_rgbd_w05) for 60 steps on the SMALL frames of three training rooms,
+# tested on the held-out room. Measured (seed 0): 42.8% overall / 19.1% per class at 60 steps, 42.8 / 19.4 at 120
+# (before the frame cache was made exact: 42.7 / 23.5 at 60, 39.6 / 19.1 at 120, 40.9 / 23.1 at 240; the curve
+# is flat past 60 steps at this size). The floors keep 7-12 points of margin below the lowest of those; per
+# class that is still 2.4x the 5% of a uniform guess among the 20 classes.
+DEMO_RECIPE_FLOOR = {"overall_acc": 0.30, "mean_class_acc": 0.12}
+
+
+@pytest.mark.slow
+def test_a_short_training_with_the_demo_recipe_beats_the_accuracy_floor(tmp_path, synthetic):
+    report = train(["experiment=mobilenet_rgbd_w05", "trainer.max_steps=60", "trainer.val_check_interval=60",
+                    "datamodule.eval_every_n=1"], tmp_path)
+    assert report["splits"]["test"] == ["scene0004_00"] and report["global_step"] == 60
+    for key, floor in DEMO_RECIPE_FLOOR.items():
+        assert report["test"][key] > floor, (key, report["test"])
+
+
 @pytest.mark.slow
 def test_resume_continues_at_the_same_step_with_the_optimizer_state(trained):
     saved = trained["saved"]
@@ -154,11 +171,13 @@ def test_weighted_loss_matches_torch_and_ignores_unlabelled():
 def test_every_experiment_composes_and_builds(tmp_path):
     from hydra.utils import instantiate
 
-    for name in ("mobilenet_rgbd_w1", "mobilenet_rgbd_w05", "pspnet_mbv2", "pspnet50"):
+    for name in ("mobilenet_rgbd_w1", "mobilenet_rgbd_w05", "mobilenet_rgbd_w05_paper", "mobilenet_rgbd_w05_long",
+                 "mobilenet_rgbd_w1_long", "pspnet_mbv2", "pspnet50"):
         cfg = compose_cfg("train", [f"experiment={name}"], tmp_path)
         net = instantiate(cfg.model)
         assert net.num_classes == cfg.num_classes == NUM_CLASSES
-        assert cfg.scheduler.total_iters == cfg.trainer.max_steps and cfg.optimizer._partial_
+        total = cfg.scheduler.get("total_iters", cfg.scheduler.get("total_steps"))  # poly / one-cycle
+        assert total == cfg.trainer.max_steps and cfg.optimizer._partial_
         assert cfg.datamodule.max_depth == cfg.data.max_depth
     cfg = compose_cfg("train", ["hparams_search=random_lr_wd", "search.trial=4"], tmp_path)
     assert 1e-4 <= cfg.optimizer.lr <= 1e-2 and 1e-6 <= cfg.optimizer.weight_decay <= 1e-3

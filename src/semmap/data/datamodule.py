@@ -6,6 +6,7 @@ import logging
 
 import lightning as L
 import torch
+from torch import Tensor
 from torch.utils.data import DataLoader, Dataset
 
 from semmap.classes import NUM_CLASSES
@@ -16,9 +17,17 @@ from semmap.errors import ConfigError
 log = logging.getLogger(__name__)
 
 
-def split_scenes(scenes: list[str], val_fraction: float, test_fraction: float) -> dict[str, list[str]]:
-    """Deterministic split of sorted scene names: the last ones go to test, the ones before to val."""
+def split_scenes(scenes: list[str], val_fraction: float, test_fraction: float, group: int = 1) -> dict[str, list[str]]:
+    """Deterministic split of sorted scene names: the last ones go to test, the ones before to val.
+
+    group > 1: the scenes come in runs of `group` consecutive names that belong together (the synthetic rooms:
+    one of every kind in each five), and val and test take whole runs when there are at least three of them;
+    with fewer, the split is by scene as for group 1."""
     scenes = sorted(scenes)
+    if group > 1 and len(scenes) % group == 0 and len(scenes) // group >= 3:
+        blocks = split_scenes([f"{b:06d}" for b in range(len(scenes) // group)], val_fraction, test_fraction)
+        return {name: [s for b in sorted(int(v) for v in ids) for s in scenes[b * group:(b + 1) * group]]
+                for name, ids in blocks.items()}
     n = len(scenes)
     n_test = round(n * test_fraction) if test_fraction > 0 else 0
     n_val = round(n * val_fraction) if val_fraction > 0 else 0
@@ -34,19 +43,38 @@ def split_scenes(scenes: list[str], val_fraction: float, test_fraction: float) -
 class SegmentationView(Dataset):
     """Frames as network samples: {'rgbd': (4,H,W), 'label': (H,W), 'rgb', 'depth'}; augmented when train."""
 
-    def __init__(self, frames: RGBDDataset, augment: TrainAugment | None, max_depth: float, seed: int = 0):
+    def __init__(self, frames: RGBDDataset, augment: TrainAugment | None, max_depth: float, seed: int = 0,
+                 cache: bool = False):
         self.frames, self.augment, self.max_depth, self.seed = frames, augment, max_depth, seed
         self.epoch = 0
+        self.cache = cache
+        self._cache: dict[int, tuple[Tensor, Tensor, Tensor]] = {}
 
     def __len__(self) -> int:
         return len(self.frames)
 
-    def __getitem__(self, index: int) -> dict:
+    def _decoded(self, index: int) -> tuple[Tensor, Tensor, Tensor]:
+        """rgb (3,H,W) float, depth (1,H,W) metres, label (H,W) int64 of frame index; decoded once when cached.
+
+        The cache is exact (float32 colour and depth, int16 labels: about 5.5 MB a 480x640 frame), so training
+        with it is the same computation as reading the files every time."""
+        hit = self._cache.get(index)
+        if hit is not None:
+            rgb, depth, label = hit
+            return rgb, depth, label.long()
         frame = self.frames[index]
         label = frame.label if frame.label is not None else torch.zeros(frame.depth.shape[-2:], dtype=torch.long)
+        if self.cache:
+            self._cache[index] = (frame.rgb, frame.depth, label.to(torch.int16))
+        return frame.rgb, frame.depth, label
+
+    def __getitem__(self, index: int) -> dict:
         if self.augment is not None:
-            rgbd, label = self.augment(frame.rgb, frame.depth, label)
+            rgb, depth, label = self._decoded(index)
+            rgbd, label = self.augment(rgb, depth, label)
             return {"rgbd": rgbd, "label": label}
+        frame = self.frames[index]
+        label = frame.label if frame.label is not None else torch.zeros(frame.depth.shape[-2:], dtype=torch.long)
         return {"rgbd": normalize_rgbd(frame.rgb, frame.depth, self.max_depth), "label": label,
                 "rgb": frame.rgb, "depth": frame.depth}
 
@@ -55,19 +83,30 @@ class RGBDDataModule(L.LightningDataModule):
     """Train/val/test splits by scene of one dataset.
 
     splits: {'train': [...], 'val': [...], 'test': [...]} scene names or split-file paths; missing ones are
-    filled by a deterministic split with val_fraction / test_fraction.
+    filled by a deterministic split with val_fraction / test_fraction (by runs of split_group scenes, see
+    split_scenes); validation and test inside training read every eval_every_n-th frame of their scenes.
+    cache_frames keeps the decoded training
+    frames in memory (in each loader worker; persistent workers keep it across epochs), so only the first
+    epoch reads and decodes images.
     """
 
     def __init__(self, dataset: RGBDDataset, splits: dict | None = None, val_fraction: float = 0.2,
                  test_fraction: float = 0.2, batch_size: int = 8, eval_batch_size: int = 1, num_workers: int = 0,
                  crop_size=(224, 224), scale_area=(0.25, 1.0), flip: bool = True, max_depth: float = 10.0,
-                 train_samples_per_epoch: int | None = None):
+                 train_samples_per_epoch: int | None = None, cache_frames: bool = False, split_group: int = 1,
+                 eval_every_n: int = 1):
         super().__init__()
         self.dataset = dataset
         self.max_depth = float(max_depth)
         self.batch_size, self.eval_batch_size, self.num_workers = batch_size, eval_batch_size, num_workers
         self.augment = TrainAugment(crop_size, scale_area, flip, max_depth)
         self.train_samples_per_epoch = train_samples_per_epoch
+        self.cache_frames = bool(cache_frames)
+        self._train_view: SegmentationView | None = None
+        self.split_group = int(split_group)
+        self.eval_every_n = int(eval_every_n)
+        if self.eval_every_n < 1:
+            raise ConfigError(f"eval_every_n must be >= 1, got {eval_every_n}")
         self.splits = self._resolve_splits(splits or {}, val_fraction, test_fraction)
         self._class_counts: torch.Tensor | None = None
         log.info("scenes: train %s, val %s, test %s", self.splits["train"], self.splits["val"], self.splits["test"])
@@ -82,7 +121,8 @@ class RGBDDataModule(L.LightningDataModule):
         if len(given) == 3:
             return given
         rest = [s for s in self.dataset.scenes if not any(s in v for v in given.values())]
-        auto = split_scenes(rest, 0 if "val" in given else val_fraction, 0 if "test" in given else test_fraction)
+        auto = split_scenes(rest, 0 if "val" in given else val_fraction, 0 if "test" in given else test_fraction,
+                            self.split_group if not given else 1)
         return {name: given.get(name, auto[name]) for name in ("train", "val", "test")}
 
     def frames(self, split: str) -> RGBDDataset:
@@ -108,7 +148,14 @@ class RGBDDataModule(L.LightningDataModule):
         return (counts / total).float()
 
     def _loader(self, split: str, train: bool) -> DataLoader:
-        view = SegmentationView(self.frames(split), self.augment if train else None, self.max_depth)
+        if train and self.cache_frames:  # one view (and its cache) for every train loader of this datamodule
+            if self._train_view is None:
+                self._train_view = SegmentationView(self.frames(split), self.augment, self.max_depth, cache=True)
+            view = self._train_view
+        else:
+            view = SegmentationView(self.frames(split), self.augment if train else None, self.max_depth)
+        if not train and self.eval_every_n > 1:  # every n-th frame of every val / test scene
+            view = torch.utils.data.Subset(view, range(0, len(view), self.eval_every_n))
         sampler = None
         if train and self.train_samples_per_epoch:
             sampler = torch.utils.data.RandomSampler(view, replacement=True, num_samples=self.train_samples_per_epoch)

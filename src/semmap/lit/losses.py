@@ -9,9 +9,11 @@ from torch import Tensor
 from semmap.classes import UNLABELLED
 
 
-def inverse_frequency_weights(frequencies: Tensor, ignore_index: int = UNLABELLED) -> Tensor:
-    """(K,) class frequencies -> (K,) weights proportional to 1/frequency, mean 1 over the classes present.
+def inverse_frequency_weights(frequencies: Tensor, ignore_index: int = UNLABELLED, power: float = 1.0) -> Tensor:
+    """(K,) class frequencies -> (K,) weights proportional to frequency^-power, mean 1 over the classes present.
 
+    power 1 is plain inverse frequency; 0.5 (square root) is gentler: rare classes still count more, but the
+    commonest ones (walls, floors) are not weighted down so far that the net trades them for rare ones.
     Classes absent from the training split (frequency 0) and the ignored class get weight 0, never inf/NaN.
     """
     frequencies = frequencies.double()
@@ -19,7 +21,7 @@ def inverse_frequency_weights(frequencies: Tensor, ignore_index: int = UNLABELLE
     present[ignore_index] = False
     weights = torch.zeros_like(frequencies)
     if present.any():
-        weights[present] = 1.0 / frequencies[present]
+        weights[present] = frequencies[present] ** -float(power)
         weights[present] /= weights[present].mean()
     return weights.float()
 

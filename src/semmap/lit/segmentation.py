@@ -27,7 +27,8 @@ class SegmentationModule(L.LightningModule):
     """Trains a ready `net` (a semmap Segmenter) on {'rgbd', 'label'} batches.
 
     optimizer: callable(params) -> Optimizer (Hydra `_partial_`); scheduler: callable(optimizer) -> LR scheduler
-    or None, stepped every `scheduler_interval`. Class weights come from the datamodule's training split.
+    or None, stepped every `scheduler_interval`. Class weights come from the datamodule's training split
+    (frequency ** -class_weight_power: 1 = inverse frequency, 0.5 = its square root).
     Validation and test run at full frame size through predict_logits and log overall_acc, mean_class_acc,
     miou and the per-class values; checkpoints carry the metadata that load_segmenter needs.
     """
@@ -35,7 +36,7 @@ class SegmentationModule(L.LightningModule):
     def __init__(self, net: nn.Module, optimizer: Callable, scheduler: Callable | None = None, *,
                  num_classes: int = NUM_CLASSES, max_depth: float = 10.0, image_size=None, aux_weight: float = 0.4,
                  scheduler_interval: str = "step", class_weighting: bool = True, log_images: int = 4,
-                 channels_last: bool = True):
+                 channels_last: bool = True, class_weight_power: float = 1.0):
         super().__init__()
         if num_classes != NUM_CLASSES:
             raise ConfigError(f"num_classes must be {NUM_CLASSES} (the 20 ScanNet classes + unlabelled), got {num_classes}")
@@ -46,7 +47,8 @@ class SegmentationModule(L.LightningModule):
                                    "image_size": image_size, "aux_weight": float(aux_weight),
                                    "scheduler_interval": str(scheduler_interval),
                                    "class_weighting": bool(class_weighting), "log_images": int(log_images),
-                                   "channels_last": bool(channels_last)})
+                                   "channels_last": bool(channels_last),
+                                   "class_weight_power": float(class_weight_power)})
         self.net = net
         self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
         self.register_buffer("class_weights", torch.ones(num_classes))
@@ -62,7 +64,8 @@ class SegmentationModule(L.LightningModule):
             self.net.to(memory_format=torch.channels_last)
         datamodule = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
         if stage == "fit" and self.hparams.class_weighting and datamodule is not None:
-            weights = inverse_frequency_weights(datamodule.class_frequencies())
+            weights = inverse_frequency_weights(datamodule.class_frequencies(),
+                                                power=self.hparams.class_weight_power)
             self.class_weights.copy_(weights.to(self.class_weights.device))
             log.info("class weights: %s", {CLASS_NAMES[i]: round(float(w), 3)
                                            for i, w in enumerate(weights) if w > 0})

@@ -5,8 +5,10 @@ from __future__ import annotations
 import fcntl
 import json
 import logging
+import multiprocessing
 import os
 import shutil
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import cv2
@@ -105,13 +107,27 @@ def generate_scenes(root: str | Path | None = None, num_scenes: int = 10, frames
         todo = [k for k, n in enumerate(names) if not (folder / n / "COMPLETE").is_file()]
         if todo:
             log.info("rendering %d synthetic scene(s) into %s", len(todo), folder)
-        for k in tqdm(todo, desc="synthetic scenes", disable=not progress or not todo):
-            _render_one(folder, names[k], kinds[order[k % len(kinds)]], frames_per_scene, seed * 1000 + k, step,
-                        progress)
+        jobs = [(folder, names[k], kinds[order[k % len(kinds)]], frames_per_scene, seed * 1000 + k, step)
+                for k in todo]
+        workers = min(len(jobs), os.cpu_count() or 1)
+        if workers <= 1:
+            for job in tqdm(jobs, desc="synthetic scenes", disable=not progress or not jobs):
+                _render_one(*job, progress)
+        else:  # one scene per process (rendering is single-threaded); the result is the same as one by one
+            context = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(workers, mp_context=context, initializer=_one_thread) as pool:
+                futures = [pool.submit(_render_one, *job, False) for job in jobs]
+                for future in tqdm(as_completed(futures), total=len(futures), desc=f"synthetic scenes ({workers} "
+                                   f"processes)", disable=not progress):
+                    future.result()
         if not (folder / TSV_NAME).is_file():
             with atomic_path(folder / TSV_NAME) as tmp:
                 write_tsv(tmp)
     return folder
+
+
+def _one_thread() -> None:
+    torch.set_num_threads(1)
 
 
 def _render_one(folder: Path, name: str, kind: str, frames: int, seed: int, step: float, progress: bool) -> None:
