@@ -144,3 +144,18 @@ def assert_user_error(result: EntryResult, *needles: str) -> str:
     for needle in needles:
         assert needle in lines[0], (needle, lines[0])
     return lines[0]
+
+
+def copy_seven_scenes(dst: Path, frames: int = 3) -> Path:
+    """The first real 7-Scenes frames (colour, depth, pose) and camera-intrinsics.txt copied into dst, to spoil."""
+    import shutil
+
+    from conftest import shared_path
+
+    src = shared_path("7scenes_tsdf_fusion_python", "data")
+    dst.mkdir(parents=True)
+    for i in range(frames):
+        for suffix in ("color.jpg", "depth.png", "pose.txt"):
+            shutil.copy(src / f"frame-{i:06d}.{suffix}", dst / f"frame-{i:06d}.{suffix}")
+    shutil.copy(src / "camera-intrinsics.txt", dst)
+    return dst

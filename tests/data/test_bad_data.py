@@ -21,7 +21,7 @@ from semmap.types import Intrinsics
 from semmap.utils.io import image_bytes_problem, read_label_png, read_rgb, read_text, read_uint16_png
 
 from conftest import shared_path
-from helpers import assert_user_error, run_main
+from helpers import assert_user_error, copy_seven_scenes, run_main
 
 HYDRA_ONLY = {"config.yaml", ".hydra", "evaluate.log"}  # what a run that fails on its data may leave
 SCENE = "scene0000_00"
@@ -39,13 +39,7 @@ def scannet(tmp_path, scannet_root):
 @pytest.fixture
 def frames(tmp_path):
     """Three real 7-Scenes frames with their camera-intrinsics.txt."""
-    src, dst = shared_path(*SEVEN), tmp_path / "seq"
-    dst.mkdir()
-    for i in range(3):
-        for suffix in ("color.jpg", "depth.png", "pose.txt"):
-            shutil.copy(src / f"frame-{i:06d}.{suffix}", dst / f"frame-{i:06d}.{suffix}")
-    shutil.copy(src / "camera-intrinsics.txt", dst)
-    return dst
+    return copy_seven_scenes(tmp_path / "seq")
 
 
 def truncate(path, keep=0.6):

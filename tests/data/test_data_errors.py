@@ -15,18 +15,12 @@ from semmap.errors import ConfigError, DataError
 from semmap.formats.timestamps import read_stamped_lines
 
 from conftest import shared_path
+from helpers import copy_seven_scenes
 
 
 @pytest.fixture
 def frames_copy(tmp_path):
-    src = shared_path("7scenes_tsdf_fusion_python", "data")
-    dst = tmp_path / "seq"
-    dst.mkdir()
-    for i in range(3):
-        for suffix in ("color.jpg", "depth.png", "pose.txt"):
-            shutil.copy(src / f"frame-{i:06d}.{suffix}", dst / f"frame-{i:06d}.{suffix}")
-    shutil.copy(src / "camera-intrinsics.txt", dst)
-    return dst
+    return copy_seven_scenes(tmp_path / "seq")
 
 
 def test_missing_root_is_named(tmp_path):
