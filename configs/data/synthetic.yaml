@@ -2,9 +2,9 @@
 # ($SEMMAP_CACHE or ~/.cache/semmap), in ScanNet's exported layout and read back by the ScanNet loader.
 name: synthetic
 root: null          # cache folder; null = default
-num_scenes: 15      # three rooms of each of the five kinds; every run of five (0-4, 5-9, 10-14) is one of each
-split_group: 5      # train.py's default split takes whole runs: train 0-4, val 5-9, test 10-14 (every kind in each)
-frames_per_scene: 60
+num_scenes: 25      # five rooms of each of the five kinds; every run of five (0-4, 5-9, ...) is one of each
+split_group: 5      # train.py's default split takes whole runs: train 0-14, val 15-19, test 20-24 (every kind in each)
+frames_per_scene: 36
 seed: 0
 step: 0.03          # metres the camera moves per frame
 scenes: null        # subset of scene folder names; null = all

@@ -15,12 +15,15 @@ from helpers import reprojection_residual
 
 def test_written_in_scannet_layout_and_read_back(synthetic):
     assert synthetic.name == "synthetic"
-    assert len(synthetic.scenes) == 5 and len(synthetic) == 300
+    assert len(synthetic.scenes) == 5 and len(synthetic) == 5 * 36
     scene_dir = synthetic.root / synthetic.scenes[0]
     for sub in ("color", "depth", "pose", "intrinsic", "label-filt"):
         assert (scene_dir / sub).is_dir()
     colour = cv2.imread(str(scene_dir / "color" / "0.jpg"))
-    assert colour.shape == (720, 960, 3)  # stored larger than depth, as in real scans
+    assert colour.shape == (480, 640, 3)
+    colour_K = np.loadtxt(scene_dir / "intrinsic" / "intrinsic_color.txt")
+    depth_K = np.loadtxt(scene_dir / "intrinsic" / "intrinsic_depth.txt")
+    assert colour_K[0, 0] < depth_K[0, 0]  # a camera of its own with a wider view, registered to depth on loading
     depth = cv2.imread(str(scene_dir / "depth" / "0.png"), cv2.IMREAD_UNCHANGED)
     assert depth.dtype == np.uint16 and depth.shape == (480, 640)
     frame = synthetic[0]
@@ -131,4 +134,4 @@ def test_cached_training_frames_match_decoding_each_time(synthetic):
         assert torch.equal(a["rgbd"], b["rgbd"])
     assert set(cached._cache) == {0, 7}
     assert dm.train_dataloader().dataset is dm.train_dataloader().dataset  # one cache for every epoch's loader
-    assert len(dm.val_dataloader().dataset) == len(dm.frames("val")) // 20  # every 20th validation frame
+    assert len(dm.val_dataloader().dataset) == len(range(0, len(dm.frames("val")), 20))  # every 20th (one val scene)

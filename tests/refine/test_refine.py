@@ -101,7 +101,7 @@ def compare_backends(frames, iterations=(1, 3, 5), **params):
 @pytest.mark.slow
 def test_both_backends_raise_accuracy_and_agree_on_synthetic_frames(synthetic):
     frames = []
-    for i in (30, 200):
+    for i in (30, 150):
         frame = synthetic[i]
         frames.append((coarse_probs(frame.label, seed=i), rgb_uint8(frame), frame.label))
     result = compare_backends(frames)

@@ -52,7 +52,7 @@ def test_select_frames_takes_evenly_spaced_frames_per_scene(synthetic):
     chosen = select_frames(synthetic, per_scene=2)
     scenes = [synthetic.records[i].scene for i in chosen]
     assert scenes == sorted(s for s in synthetic.scenes for _ in range(2))
-    assert [synthetic.records[i].frame_id for i in chosen[:2]] == ["15", "45"]  # middles of 60 frames in halves
+    assert [synthetic.records[i].frame_id for i in chosen[:2]] == ["9", "27"]  # middles of 36 frames in halves
     assert len(select_frames(synthetic, per_scene=2, total=3)) == 3
 
 

@@ -78,7 +78,8 @@ def test_ground_truth_labels_and_poses(scene, tmp_path):
     single, bayes = report["methods"]["single_view"], report["methods"]["bayes_0.02"]
     assert single["overall_acc"] > 0.99 and single["heldout"]["overall_acc"] > 0.99
     assert bayes["overall_acc"] > 0.97 and bayes["heldout"]["overall_acc"] > 0.97
-    assert single["coverage"] > 0.99 and bayes["coverage"] > 0.99
+    # pixels without depth in a frame are covered only where another of the 8 inference frames saw them
+    assert single["coverage"] > 0.97 and bayes["coverage"] > 0.97
     assert bayes["acc_3d"] > 0.97 and bayes["completeness_3d"] > 0.95
     assert single["points"] > 3 * bayes["voxels"]  # the density of the single-view map
     assert 0 < bayes["octree"]["leaves"] < bayes["known_voxels"]  # uniform free space pruned, as OctoMap does

@@ -23,7 +23,7 @@ def net():
 
 
 def test_refine_seam_scores_network_and_refined_labels(net, synthetic):
-    frames = Frames(synthetic, [0, 100, 200])
+    frames = Frames(synthetic, [0, 90, 170])
     seen = []
 
     def oracle(probs, rgb):  # a refiner that knows the truth: refined accuracy must be 100%
@@ -65,7 +65,7 @@ def test_non_finite_network_output_is_blamed_on_the_network(synthetic):
 def test_split_selection(synthetic):
     meta = {"splits": {"train": ["scene0000_00"], "val": ["scene0003_00"], "test": ["scene0004_00"]}}
     frames, scenes = select_split(synthetic, meta, "test", "m.ckpt")
-    assert scenes == ["scene0004_00"] and len(frames) == 60
+    assert scenes == ["scene0004_00"] and len(frames) == 36
     assert select_split(synthetic, meta, None, "m.ckpt")[0] is synthetic
     with pytest.raises(DataError, match="m.ckpt: records no val split"):
         select_split(synthetic, {"splits": {}}, "val", "m.ckpt")
@@ -111,7 +111,7 @@ def test_compare_models_writes_the_papers_table(tmp_path, synthetic):
     compare_models.run(cfg, out)
     report = json.loads((out / "report.json").read_text())
     assert [m["arch"] for m in report["models"]] == ["mobilenet_rgbd", "pspnet_mobilenet_v2"]
-    assert report["scenes"] == ["scene0004_00"] and report["frames"] == 3
+    assert report["scenes"] == ["scene0004_00"] and report["frames"] == 2
     for row in report["models"]:
         assert 0 <= row["pixel_acc"] <= 1 and 0 <= row["miou"] <= 1 and row["ms_per_image"] > 0
     assert report["models"][1]["size_mb"] == pytest.approx(

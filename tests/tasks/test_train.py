@@ -119,7 +119,7 @@ def test_segmentation_and_export_tasks_on_the_trained_checkpoint(trained, tmp_pa
     for key in ("overall_acc", "mean_class_acc", "miou", "class_acc", "class_iou", "frames", "ms_per_frame",
                 "params", "model_mb"):
         assert key in saved, key
-    assert saved["frames"] == 20 and saved["scenes"] == ["scene0004_00"] and set(saved["class_acc"]) >= {"wall", "floor"}
+    assert saved["frames"] == 12 and saved["scenes"] == ["scene0004_00"] and set(saved["class_acc"]) >= {"wall", "floor"}
     # the same frames through the training loop's test step gave the same numbers (at 120x160 both)
     assert saved["mean_class_acc"] == pytest.approx(trained["resumed"]["test"]["mean_class_acc"], abs=2e-3)
     assert (tmp_path / "seg" / "report.html").read_text().count("<tr>") > 5

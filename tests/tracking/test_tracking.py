@@ -41,7 +41,7 @@ def synthetic_track(synthetic_frames):
 def test_tracks_a_synthetic_scene_under_1cm(synthetic_track):
     report = ate(synthetic_track)
     assert synthetic_track.info["lost"] == 0
-    assert report["matched"] == 60
+    assert report["matched"] == 36
     assert report["ate_rmse"] < ATE_GOAL, report
     # anchored at the first ground-truth pose, it is accurate without any alignment too
     assert ate(synthetic_track, "none")["ate_rmse"] < 2 * ATE_GOAL
@@ -220,10 +220,10 @@ def test_stream_gives_poses_frame_by_frame_and_the_map_so_far(seven_frames, seve
 
 
 def test_a_kidnapped_camera_is_relocalised_against_the_keyframes(synthetic_frames):
-    # after 40 frames the camera jumps back ~0.9 m along its path: the motion model fails, relocalisation by
+    # after 30 frames the camera jumps back ~0.75 m along its path: the motion model fails, relocalisation by
     # descriptor matching against the segment's map points and PnP-RANSAC without a prior finds the pose
-    frames = synthetic_frames[:40] + synthetic_frames[10:13]
+    frames = synthetic_frames[:30] + synthetic_frames[5:8]
     track = OrbTracker().run(frames)
     assert track.info["relocalised"] == 1 and track.info["lost"] == 0 and track.info["segments"] == 1
-    for i in (40, 41, 42):
+    for i in (30, 31, 32):
         assert (track.T_wc[i][:3, 3] - frames[i].T_wc[:3, 3]).norm() < 0.01

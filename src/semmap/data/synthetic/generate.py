@@ -27,9 +27,12 @@ from semmap.utils.io import atomic_path, write_rgb
 
 log = logging.getLogger(__name__)
 
-GENERATOR_VERSION = 2
+GENERATOR_VERSION = 3
 DEPTH_CAMERA = Intrinsics(577.87, 577.87, 319.5, 239.5, 640, 480)  # ScanNet's depth camera
-COLOUR_CAMERA = Intrinsics(860.0, 860.0, 479.5, 359.5, 960, 720)  # a larger colour image, slightly wider view
+# A colour camera of its own (other intrinsics, a slightly wider view than depth, as in real scans), at the depth
+# camera's size: the loader resamples colour to the depth grid either way, and rendering a larger image doubled
+# the time of a fresh machine's first run for pixels no task reads.
+COLOUR_CAMERA = Intrinsics(556.0, 556.0, 319.5, 239.5, 640, 480)
 
 
 def default_cache_dir() -> Path:
@@ -88,7 +91,7 @@ def scene_names(num_scenes: int) -> list[str]:
     return [f"scene{k:04d}_00" for k in range(num_scenes)]
 
 
-def generate_scenes(root: str | Path | None = None, num_scenes: int = 10, frames_per_scene: int = 60, seed: int = 0,
+def generate_scenes(root: str | Path | None = None, num_scenes: int = 25, frames_per_scene: int = 36, seed: int = 0,
                     step: float = 0.03, progress: bool = True) -> Path:
     """Render whichever of the scenes are not cached yet; returns the folder holding them (and the TSV).
 
@@ -142,7 +145,7 @@ def _render_one(folder: Path, name: str, kind: str, frames: int, seed: int, step
     os.replace(tmp, folder / name)
 
 
-def SyntheticScenes(root=None, num_scenes: int = 10, frames_per_scene: int = 60, seed: int = 0, step: float = 0.03,
+def SyntheticScenes(root=None, num_scenes: int = 25, frames_per_scene: int = 36, seed: int = 0, step: float = 0.03,
                     scenes=None, every_n: int = 1, image_size=None, progress: bool = True) -> ScanNetDataset:
     """The synthetic scenes (rendered on first use) read back through the ScanNet loader."""
     folder = generate_scenes(root, num_scenes, frames_per_scene, seed, step, progress)

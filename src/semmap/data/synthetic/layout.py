@@ -155,6 +155,29 @@ def _material(rng, base, pattern, scale=1.0, contrast=0.5, jitter=0.12):
                     contrast * rng.uniform(0.8, 1.2), int(rng.integers(1 << 30)))
 
 
+# Furniture finishes, unlike any floor: lacquered walnut, cherry, white, black and birch laminates (colour, pattern,
+# pattern scale). Floors are wide light boards, carpets or tiles, so no class shares its look with the floor.
+FURNITURE_FINISHES = [((0.3, 0.19, 0.12), "noise", 0.6), ((0.48, 0.2, 0.13), "noise", 0.6),
+                      ((0.86, 0.86, 0.83), "noise", 1.5), ((0.14, 0.14, 0.15), "noise", 1.5),
+                      ((0.72, 0.58, 0.4), "planks", 0.35)]
+
+
+def _finish(rng, contrast=0.4) -> Material:
+    colour, pattern, scale = FURNITURE_FINISHES[int(rng.integers(len(FURNITURE_FINISHES)))]
+    return _material(rng, colour, pattern, scale, contrast, jitter=0.06)
+
+
+def _floor(rng, kind: str) -> Material:
+    """Tiles in bathrooms and kitchens; elsewhere wide light-oak boards (half the rooms) or a muted carpet."""
+    if kind in ("bathroom", "kitchen"):
+        base = (0.78, 0.77, 0.74) if rng.random() < 0.6 else (0.62, 0.42, 0.34)
+        return _material(rng, base, "tiles", 1.0, 0.6, 0.06)
+    if rng.random() < 0.5:
+        return _material(rng, (0.74, 0.6, 0.44), "planks", 1.6, 0.5, 0.06)
+    carpet = ((0.45, 0.47, 0.5), (0.36, 0.4, 0.5), (0.6, 0.56, 0.48), (0.42, 0.5, 0.42))[int(rng.integers(4))]
+    return _material(rng, carpet, "noise", 0.5, 0.25, 0.05)
+
+
 def _legs(lo, hi, top_z, t=0.05):
     return [([lo[0], lo[1], 0.0], [lo[0] + t, lo[1] + t, top_z]),
             ([hi[0] - t, lo[1], 0.0], [hi[0], lo[1] + t, top_z]),
@@ -183,7 +206,7 @@ def add_bed(p: _Placer):
     if spot is None:
         return
     lo, hi, wall = spot
-    wood = _material(p.rng, (0.45, 0.3, 0.2), "planks", 0.7)
+    wood = _finish(p.rng)
     sheet = _material(p.rng, p.rng.uniform(0.3, 0.9, 3), "fabric", 1.0, 0.6, 0.0)
     along = 0 if wall in (0, 1) else 1
     blo, bhi = lo.copy(), hi.copy()
@@ -208,7 +231,7 @@ def add_table(p: _Placer, raw="table", with_chairs=True):
         return
     lo, hi = spot
     top = p.rng.uniform(0.7, 0.78)
-    wood = _material(p.rng, (0.55, 0.38, 0.22), "planks", 0.6)
+    wood = _finish(p.rng)
     p.add([([*lo, top - 0.04], [*hi, top], raw, wood)] +
           [(a, b, raw, wood) for a, b in _legs(lo, hi, top - 0.04)])
     if with_chairs:
@@ -259,7 +282,7 @@ def add_desk(p: _Placer):
         return
     lo, hi, wall = spot
     top = 0.74
-    wood = _material(p.rng, (0.7, 0.62, 0.5), "planks", 0.5)
+    wood = _finish(p.rng)
     sides = ([lo, [lo[0] + 0.04, hi[1]]], [[hi[0] - 0.04, lo[1]], hi]) if wall in (0, 1) else \
         ([lo, [hi[0], lo[1] + 0.04]], [[lo[0], hi[1] - 0.04], hi])
     p.add([([*lo, top - 0.03], [*hi, top], "desk", wood)] +
@@ -452,7 +475,6 @@ def sample_room(rng: np.random.Generator, kind: str) -> Room:
     for _ in range(int(rng.integers(2, 5))):
         add_picture(p)
     wall = _material(rng, rng.uniform(0.55, 0.9, 3), "wallpaper", 1.0, 0.35, 0.0)
-    floor = _material(rng, (0.55, 0.4, 0.28) if rng.random() < 0.6 else (0.7, 0.7, 0.68),
-                      "planks" if kind not in ("bathroom", "kitchen") else "tiles", 1.0, 0.6)
+    floor = _floor(rng, kind)
     ceiling = _material(rng, (0.9, 0.9, 0.88), "noise", 2.0, 0.15, 0.02)
     return Room(size, p.boxes, wall, floor, ceiling, kind, centre, radii)
