@@ -5,6 +5,7 @@ defaults:
   - crf: default       # dense CRF refinement: crf.backend=fast|pydensecrf crf.iterations=0..5
   - labels: gt         # task=maps label source: gt | gt_noisy | files (labels.path=...) | segmenter (ckpt_path=...)
   - map: default       # task=maps map builders: map.methods, map.resolutions, r / c / s
+  - mapper: default    # the Sem-SLAM field (neural mapper): sizes, samples, loss weights (mapper/weights=...)
   - task: inspect
   - _self_
 

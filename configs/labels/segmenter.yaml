@@ -3,9 +3,10 @@
 # labels.features=true also returns the network's penultimate-layer features (the neural mapper reads them)
 name: segmenter
 features: false
+ckpt_path: ${oc.select:ckpt_path,null}   # the segmenter; by default the top-level ckpt_path (evaluate.py's tasks)
 source:
   _target_: semmap.labels.segmenter.SegmenterLabels
-  ckpt_path: ${oc.select:ckpt_path,null}   # the top-level ckpt_path (task=maps declares it)
+  ckpt_path: ${labels.ckpt_path}
   refine: ${crf.refiner}
   iterations: ${crf.iterations}
   device: ${device}

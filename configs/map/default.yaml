@@ -61,5 +61,18 @@ builders:
     coherence: ${map.coherence}
     write_octomap: false     # the same occupancy as bayes: written once
     device: ${device}
+  semslam:                   # the Sem-SLAM field (map.methods=[...,semslam]); train it with train.py experiment=semslam
+    _target_: semmap.neural.map.NeuralFieldMap
+    ckpt_path: ${map.semslam.ckpt_path}
+    iterations: ${map.semslam.iterations}
+    render_scale: ${map.semslam.render_scale}
+    element_resolution: ${map.semslam.element_resolution}
+    mesh_resolution: ${map.semslam.element_resolution}
+    device: ${device}
+semslam:
+  ckpt_path: null          # a field from train.py experiment=semslam (its scene); null = fit one to the observations
+  iterations: 300          # fitting iterations when there is no checkpoint (ours)
+  render_scale: 0.25       # views are rendered at this fraction of their size and brought up to it (CPU cost)
+  element_resolution: 0.05 # metres: marching-cubes grid of the field's surface points and mesh
 # A user's own maps, by config alone: +map.extra.mine._target_=pkg.module.MyMap (reported under "mine").
 extra: {}

@@ -14,7 +14,6 @@ Optional members a map may have (the pipeline uses them where present):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
@@ -23,34 +22,7 @@ from torch import Tensor
 
 from semmap.mapping.render import render_index
 from semmap.observation import Observation
-
-
-@dataclass
-class MapElements:
-    """A map's elements: positions (M,3) world metres, labels (M,) int64 (1..C-1), confidence (M,) float,
-    colours (M,3) RGB in [0,1], probs (M,C) or None, size: the side of an element in metres (0 = points);
-    dense: a dense point cloud, thinned to one point per small voxel before it is matched in 3D."""
-
-    positions: Tensor
-    labels: Tensor
-    confidence: Tensor
-    colours: Tensor
-    size: float = 0.0
-    probs: Tensor | None = None
-    dense: bool = False
-
-    def __len__(self) -> int:
-        return int(self.positions.shape[0])
-
-
-@dataclass
-class Rendering:
-    """A map drawn into a camera: labels (H,W) int64 (0 where it shows nothing), probs (C,H,W) float32 or
-    None (maps without class probabilities, or when not asked for), depth (H,W) metres (inf: nothing) or None."""
-
-    labels: Tensor
-    probs: Tensor | None = None
-    depth: Tensor | None = None
+from semmap.types import MapElements, Rendering  # the records a map returns (bottom layer: any map may build them)
 
 
 @runtime_checkable

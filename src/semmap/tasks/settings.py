@@ -79,6 +79,25 @@ OCCUPANCY = {"prob_hit": number(above=0.5, below=1), "prob_miss": number(above=0
              "clamp_min": number(above=0, below=1), "clamp_max": number(above=0, below=1),
              "occupancy_threshold": number(above=0, below=1)}
 
+MAPPER = {
+    "fusion": choice("concat", "cross", "cross_self"), "grid": choice("planes", "dense"), "field": Section(),
+    "field.geo_resolutions": list_of(positive, min_len=1, note="metres per cell, one per scale"),
+    "field.app_resolutions": list_of(positive, min_len=1, note="metres per cell, one per scale"),
+    "field.channels": count, "field.hidden": count, "field.truncation": positive, "field.sdf_unit": positive,
+    "field.alpha_geo": positive, "field.alpha_sem": positive, "field.grid": choice("planes", "dense"),
+    "field.fusion": choice("concat", "cross", "cross_self"),
+    "sampling.stratified": count, "sampling.surface": integer(0), "sampling.band": positive,
+    "sampling.coarse": integer(2), "sampling.near": positive,
+    "weights.rgb": nonnegative, "weights.sem": nonnegative, "weights.depth": nonnegative, "weights.feat": nonnegative,
+    "loss.ssim_rgb": fraction, "loss.ssim_sem": fraction, "loss.ce_sem": nonnegative, "loss.sdf": nonnegative,
+    "patches": count, "patch_size": integer(3, note="pixels per patch side (SSIM needs at least 3)"),
+    "grid_lr": positive, "network_lr": positive, "image_size": list_of(integer(8), length=2, kind="[H, W]"),
+    "heldout_every": integer(2, note="every n-th posed frame is held out"),
+    "bounds": list_of(list_of(number(), length=3), length=2, kind="[[x0, y0, z0], [x1, y1, z1]]", null=True),
+    "bounds_margin": nonnegative, "eval_scale": open_fraction, "min_opacity": fraction, "log_images": integer(0),
+    "mesh_resolution": positive,
+}
+
 RULES: dict[str, Rule] = {
     # top level
     "seed": integer(null=True), "device": device, "output_dir": path(), "num_classes": classes,
@@ -92,7 +111,7 @@ RULES: dict[str, Rule] = {
     **{f"poses.{k}": r for k, r in POSES.items()}, "poses.source": Section(),
     **{f"poses.source.{k}": r for k, r in {**POSES, **ORB}.items()},
     # labels
-    "labels.name": text(), "labels.path": path(null=True), "labels.features": Bool(),
+    "labels.name": text(), "labels.path": path(null=True), "labels.features": Bool(), "labels.ckpt_path": path(null=True),
     "labels.noise": choice("gaussian", "salt_pepper"), "labels.level": probability, "labels.seed": integer(),
     "labels.source.ckpt_path": path(null=True), "labels.source.device": device, "labels.source.features": Bool(),
     "labels.source.iterations": iterations, "labels.source.refine": AnyValue(), "labels.source.path": path(null=True),
@@ -106,6 +125,8 @@ RULES: dict[str, Rule] = {
     "crf.search.name": text(pattern=r"[A-Za-z0-9_][A-Za-z0-9_.-]*",
                             kind="a plain file name (letters, digits, _ . -; no folder)"),
     "crf.search.ranges.*": pair(positive),
+    # the Sem-SLAM field
+    **{f"mapper.{k}": r for k, r in MAPPER.items()},
     # maps
     "map.methods": list_of(text()), "map.resolutions": list_of(positive, min_len=1, note="voxel sizes in metres"),
     "map.rescale": open_fraction, "map.crop": open_fraction, "map.skip": count, "map.keyframe_every": count,
@@ -122,8 +143,13 @@ RULES: dict[str, Rule] = {
     "map.builders.*.write_octomap": Bool(), "map.builders.*.keep_probs": Bool(),
     "map.builders.*.floor": number(above=0, below=1), "map.builders.*.fusion.floor": number(above=0, below=1),
     "map.builders.*.fusion.decay": number(above=0, hi=1),
+    "map.builders.*.ckpt_path": path(null=True), "map.builders.*.iterations": count,
+    "map.builders.*.render_scale": open_fraction, "map.builders.*.element_resolution": positive,
+    "map.builders.*.mesh_resolution": positive,
+    "map.semslam.ckpt_path": path(null=True), "map.semslam.iterations": count,
+    "map.semslam.render_scale": open_fraction, "map.semslam.element_resolution": positive,
     # tasks
-    "task.name": text(), "task.run": Section(), "task.scenes": scene_names, "task.split": split,
+    "task.name": text(), "task.run": Section(), "task.scenes": scene_names, "task.scene": text(null=True), "task.split": split,
     "task.progress": Bool(), "task.figures": Bool(), "task.export": Bool(), "task.test": Bool(),
     "task.threads": threads, "task.examples": integer(0), "task.frames": integer(0), "task.sheet_frames": integer(0),
     "task.inference_eval_frames": accuracy_frames, "task.heldout_frames": accuracy_frames,
@@ -145,7 +171,7 @@ RULES: dict[str, Rule] = {
     "scheduler.total_steps": integer(-1), "scheduler.max_lr": positive, "scheduler.pct_start": open_fraction,
     "scheduler.anneal_strategy": choice("cos", "linear"), "scheduler.cycle_momentum": Bool(),
     "scheduler.div_factor": positive, "scheduler.final_div_factor": positive,
-    "datamodule.dataset": AnyValue(), "datamodule.batch_size": count, "datamodule.eval_batch_size": count,
+    "datamodule": Section(null=True), "module": Section(null=True), "datamodule.dataset": AnyValue(), "datamodule.batch_size": count, "datamodule.eval_batch_size": count,
     "datamodule.crop_size": list_of(integer(8), length=2, kind="[H, W]"),
     "datamodule.scale_area": pair(open_fraction), "datamodule.flip": Bool(), "datamodule.num_workers": integer(0),
     "datamodule.max_depth": positive, "datamodule.splits": Dict(null=True, kind="a mapping of split to scenes"),
@@ -191,7 +217,7 @@ CONTEXT: dict[tuple[str, str], dict[str, Rule]] = {
                                                             note="task=compare_models ckpt_paths=[a.ckpt,b.ckpt]")},
     ("task.name", "crf_table"): {"reports": list_of(path(), min_len=1,
                                                     note="task=segmentation report.json files: reports=[a,b]")},
-    ("labels.name", "segmenter"): {"ckpt_path": path(required=needs("labels=segmenter"))},  # where a task has it
+    ("labels.name", "segmenter"): {"labels.ckpt_path": path(required=needs("labels=segmenter"))},
     ("labels.name", "files"): {"labels.path": path(required=needs("labels=files"))},
     ("poses.name", "file"): {"poses.path": path(required=needs("poses=file"))},
 }

@@ -1,0 +1,73 @@
+"""Training views of a field and the pixel patches drawn from them for each optimisation step."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from semmap.neural.rays import pixel_rays_world
+
+
+@dataclass
+class FieldView:
+    """One posed frame as the field sees it: rgb (3,H,W) in [0,1], depth (H,W) metres (0 = none), probs (C,H,W)
+    the label source's probabilities, labelled (H,W) bool, features (F,H,W) or None, K (3,3), T_wc (4,4),
+    truth (H,W) int64 ground-truth labels or None (evaluation only), name: scene/frame id."""
+
+    rgb: Tensor
+    depth: Tensor
+    probs: Tensor
+    labelled: Tensor
+    K: Tensor
+    T_wc: Tensor
+    features: Tensor | None = None
+    truth: Tensor | None = None
+    name: str = ""
+
+
+@dataclass
+class RayBatch:
+    """P patches of p x p pixels, rays in patch-major, row-major order (R = P*p*p): origins, dirs (R,3), rgb (R,3),
+    depth (R,), probs (R,C), labels (R,) int64 (arg-max over classes 1..C-1, 0 where unlabelled), labelled (R,) bool,
+    features (R,F) or None, patch: p."""
+
+    origins: Tensor
+    dirs: Tensor
+    rgb: Tensor
+    depth: Tensor
+    probs: Tensor
+    labels: Tensor
+    labelled: Tensor
+    features: Tensor | None
+    patch: int
+
+
+def sample_patches(views: list[FieldView], patches: int, size: int, generator: torch.Generator | None = None) -> RayBatch:
+    """`patches` random p x p patches (p = size), each from a random view, as one batch of rays."""
+    if not views:
+        raise ValueError("no views to sample from")
+    which = torch.randint(len(views), (patches,), generator=generator)
+    parts = []
+    for k in which.unique().tolist():
+        view = views[k]
+        H, W = view.depth.shape
+        n = int((which == k).sum())
+        v0 = torch.randint(0, H - size + 1, (n,), generator=generator)
+        u0 = torch.randint(0, W - size + 1, (n,), generator=generator)
+        dv, du = torch.meshgrid(torch.arange(size), torch.arange(size), indexing="ij")
+        v = (v0[:, None, None] + dv).reshape(-1)
+        u = (u0[:, None, None] + du).reshape(-1)
+        uv = torch.stack([u, v], dim=1).to(torch.float32)
+        origins, dirs = pixel_rays_world(view.K, view.T_wc, uv)
+        probs = view.probs[:, v, u].T
+        labelled = view.labelled[v, u]
+        labels = torch.where(labelled, probs[:, 1:].argmax(dim=1) + 1, torch.zeros_like(v))
+        features = None
+        if view.features is not None:
+            features = view.features[:, v, u].T
+        parts.append((origins, dirs, view.rgb[:, v, u].T, view.depth[v, u], probs, labels, labelled, features))
+    cat = [torch.cat([p[i] for p in parts]) for i in range(7)]
+    features = torch.cat([p[7] for p in parts]) if parts[0][7] is not None else None
+    return RayBatch(*cat, features=features, patch=size)

@@ -1,0 +1,38 @@
+"""The decoders N_sem, N_rgb, N_geo (and N_feat) on the fused feature g, and the paper's SDF-to-density rule."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+
+def mlp(width_in: int, hidden: int, width_out: int, layers: int = 2) -> nn.Sequential:
+    """`layers` hidden layers of `hidden` units with ReLU, then a linear output."""
+    parts, width = [], width_in
+    for _ in range(layers):
+        parts += [nn.Linear(width, hidden), nn.ReLU()]
+        width = hidden
+    return nn.Sequential(*parts, nn.Linear(width, width_out))
+
+
+def sdf_density(sdf: Tensor, alpha: Tensor) -> Tensor:
+    """sigma = (1/alpha) * Sigmoid(-d/alpha) (the paper, after StyleSDF), d the signed distance (in the field's
+    SDF unit), alpha > 0 the learnable sharpness; same shape as sdf."""
+    return torch.sigmoid(-sdf / alpha) / alpha
+
+
+class Decoders(nn.Module):
+    """g (N,G) -> sdf (N,) in SDF units, rgb (N,3) in [0,1], semantic logits (N,C), features (N,F) (F=0: none)."""
+
+    def __init__(self, width_in: int, num_classes: int, feature_dim: int = 0, hidden: int = 32):
+        super().__init__()
+        self.geo = mlp(width_in, hidden, 1)
+        self.rgb = mlp(width_in, hidden, 3)
+        self.sem = mlp(width_in, hidden, num_classes)
+        self.feat = mlp(width_in, hidden, feature_dim) if feature_dim > 0 else None
+
+    def forward(self, g: Tensor) -> dict[str, Tensor]:
+        out = {"sdf": self.geo(g)[:, 0], "rgb": torch.sigmoid(self.rgb(g)), "sem": self.sem(g)}
+        if self.feat is not None:
+            out["feat"] = self.feat(g)
+        return out

@@ -1,0 +1,94 @@
+"""The Sem-SLAM field: multi-scale grids -> attention fusion -> decoders, and its rendering along rays."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor, nn
+
+from semmap.neural.decoders import Decoders, sdf_density
+from semmap.neural.fusion import Fusion, ShapeFeatures
+from semmap.neural.grids import MultiScaleGrid, normalise
+from semmap.neural.render import composite, render_weights
+
+
+class SemanticField(nn.Module):
+    """A neural semantic field over the box [lo, hi] (world metres).
+
+    geometry grids at `geo_resolutions`, appearance and semantic grids at `app_resolutions` (K scales each, the
+    same K), `channels` per grid; forward(points_w (N,3)) -> sdf (N,) metres, rgb (N,3), sem logits (N,C),
+    feat (N,F) when feature_dim > 0. The decoders give the signed distance in units of the truncation; the
+    density rule reads it in `sdf_unit` metres, with learnable sharpness alpha_geo and alpha_sem.
+    """
+
+    def __init__(self, lo, hi, num_classes: int, *, feature_dim: int = 0, geo_resolutions=(0.24, 0.06),
+                 app_resolutions=(0.24, 0.03), channels: int = 16, grid: str = "planes", fusion: str = "cross_self",
+                 hidden: int = 32, truncation: float = 0.06, sdf_unit: float = 0.01, alpha_geo: float = 1.0,
+                 alpha_sem: float = 1.0):
+        super().__init__()
+        if len(geo_resolutions) != len(app_resolutions):
+            raise ValueError("geometry and appearance grids need the same number of scales (the attention tokens)")
+        lo, hi = torch.as_tensor(lo, dtype=torch.float32), torch.as_tensor(hi, dtype=torch.float32)
+        self.spec = {"lo": lo.tolist(), "hi": hi.tolist(), "num_classes": int(num_classes),
+                     "feature_dim": int(feature_dim), "geo_resolutions": [float(r) for r in geo_resolutions],
+                     "app_resolutions": [float(r) for r in app_resolutions], "channels": int(channels),
+                     "grid": grid, "fusion": fusion, "hidden": int(hidden), "truncation": float(truncation),
+                     "sdf_unit": float(sdf_unit), "alpha_geo": float(alpha_geo), "alpha_sem": float(alpha_sem)}
+        self.register_buffer("lo", lo.clone())
+        self.register_buffer("hi", hi.clone())
+        K = len(geo_resolutions)
+        self.num_classes, self.feature_dim = int(num_classes), int(feature_dim)
+        self.truncation, self.sdf_unit = float(truncation), float(sdf_unit)
+        self.geo = MultiScaleGrid(lo, hi, geo_resolutions, channels, grid)
+        self.rgb = MultiScaleGrid(lo, hi, app_resolutions, channels, grid)
+        self.sem = MultiScaleGrid(lo, hi, app_resolutions, channels, grid)
+        self.shape = ShapeFeatures(K, channels)
+        self.fusion = Fusion(K, channels, fusion)
+        self.decoders = Decoders(self.fusion.width, num_classes, feature_dim, hidden)
+        self.log_alpha_geo = nn.Parameter(torch.tensor(math.log(alpha_geo)))
+        self.log_alpha_sem = nn.Parameter(torch.tensor(math.log(alpha_sem)))
+
+    @property
+    def alpha_geo(self) -> Tensor:
+        return self.log_alpha_geo.exp()
+
+    @property
+    def alpha_sem(self) -> Tensor:
+        return self.log_alpha_sem.exp()
+
+    def forward(self, points_w: Tensor) -> dict[str, Tensor]:
+        g = self.fusion(self.geo(points_w), self.rgb(points_w), self.sem(points_w),
+                        self.shape(normalise(points_w, self.lo, self.hi)))
+        out = self.decoders(g)
+        out["sdf"] = out["sdf"] * self.truncation
+        return out
+
+    def densities(self, sdf_m: Tensor) -> tuple[Tensor, Tensor]:
+        """Geometric and semantic densities of signed distances in metres (any shape)."""
+        d = sdf_m / self.sdf_unit
+        return sdf_density(d, self.alpha_geo), sdf_density(d, self.alpha_sem)
+
+    def param_groups(self) -> dict[str, list[nn.Parameter]]:
+        """'grids' (the feature planes or volumes) and 'networks' (everything else), for their own rates."""
+        grids = [p for name, p in self.named_parameters() if name.split(".")[0] in ("geo", "rgb", "sem")]
+        ids = {id(p) for p in grids}
+        return {"grids": grids, "networks": [p for p in self.parameters() if id(p) not in ids]}
+
+
+def render_rays(field: SemanticField, origins: Tensor, dirs: Tensor, t: Tensor) -> dict[str, Tensor]:
+    """Render rays (R,3), (R,3) at sorted sample depths t (R,S) -> rgb (R,3), depth (R,) (as the paper: the
+    weighted sum of sample depths), sem (R,C) rendered class probabilities, feat (R,F), opacity (R,) the sum of
+    the geometric weights, opacity_sem (R,), and per sample sdf (R,S) metres and t."""
+    R, S = t.shape
+    points = (origins[:, None, :] + t[..., None] * dirs[:, None, :]).reshape(-1, 3)
+    out = field(points)
+    sdf = out["sdf"].reshape(R, S)
+    sigma_geo, sigma_sem = field.densities(sdf)
+    w_geo, w_sem = render_weights(sigma_geo), render_weights(sigma_sem)
+    result = {"rgb": composite(w_geo, out["rgb"].reshape(R, S, 3)), "depth": composite(w_geo, t),
+              "sem": composite(w_sem, torch.softmax(out["sem"], dim=-1).reshape(R, S, -1)),
+              "opacity": w_geo.sum(dim=1), "opacity_sem": w_sem.sum(dim=1), "sdf": sdf, "t": t}
+    if "feat" in out:
+        result["feat"] = composite(w_geo, out["feat"].reshape(R, S, -1))
+    return result

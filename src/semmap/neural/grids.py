@@ -1,0 +1,78 @@
+"""Multi-scale feature grids sampled by trilinear (dense) or bilinear-per-plane (tri-plane) interpolation."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+
+def normalise(points: Tensor, lo: Tensor, hi: Tensor) -> Tensor:
+    """World points (N,3) -> grid coordinates in [-1,1] over the box [lo, hi] (outside: beyond +-1)."""
+    return (points - lo) / (hi - lo) * 2.0 - 1.0
+
+
+def sample_volume(volume: Tensor, x: Tensor) -> Tensor:
+    """Trilinear lookup: volume (C,D,H,W) over (z,y,x) and x (N,3) in [-1,1] as (x,y,z) -> (N,C).
+
+    The grid's corner vertices sit at -1 and +1 (align_corners), so a field stored at the vertices is
+    reproduced exactly at them and linearly between; outside the box the border value is held."""
+    grid = x.reshape(1, -1, 1, 1, 3).to(volume.dtype)
+    out = F.grid_sample(volume[None], grid, mode="bilinear", padding_mode="border", align_corners=True)
+    return out.reshape(volume.shape[0], -1).T
+
+
+def sample_planes(planes: Tensor, x: Tensor) -> Tensor:
+    """Tri-plane lookup: planes (3,C,R,R) for the xy, xz and yz planes, x (N,3) in [-1,1] -> (N,C), the sum of
+    the three bilinear lookups (ESLAM's and SNI-SLAM's rule)."""
+    coords = torch.stack([x[:, [0, 1]], x[:, [0, 2]], x[:, [1, 2]]])  # (3,N,2)
+    out = F.grid_sample(planes, coords[:, :, None, :].to(planes.dtype), mode="bilinear", padding_mode="border",
+                        align_corners=True)  # (3,C,N,1)
+    return out[..., 0].sum(dim=0).T
+
+
+def cells(extent: float, resolution: float) -> int:
+    """Vertices along a side of `extent` metres at `resolution` metres per cell (at least 2)."""
+    return max(2, int(math.ceil(extent / resolution - 1e-6)) + 1)  # a side of exactly n cells has n + 1 vertices
+
+
+class FeatureGrid(nn.Module):
+    """One scale: a grid of `channels` features over the box [lo, hi] at `resolution` metres per cell.
+
+    kind 'planes': three axis planes (memory grows with the square of the size); 'dense': a 3D volume."""
+
+    def __init__(self, lo: Tensor, hi: Tensor, resolution: float, channels: int, kind: str = "planes",
+                 init_std: float = 0.01):
+        super().__init__()
+        if kind not in ("planes", "dense"):
+            raise ValueError(f"grid kind must be 'planes' or 'dense', got {kind!r}")
+        self.kind, self.resolution = kind, float(resolution)
+        self.register_buffer("lo", torch.as_tensor(lo, dtype=torch.float32).clone())
+        self.register_buffer("hi", torch.as_tensor(hi, dtype=torch.float32).clone())
+        extent = (torch.as_tensor(hi, dtype=torch.float64) - torch.as_tensor(lo, dtype=torch.float64)).tolist()
+        nx, ny, nz = (cells(e, resolution) for e in extent)
+        if kind == "dense":
+            shape = (channels, nz, ny, nx)
+        else:  # square planes of the largest side, so the three fit one tensor
+            r = max(nx, ny, nz)
+            shape = (3, channels, r, r)
+        self.data = nn.Parameter(torch.randn(shape) * init_std)
+
+    def forward(self, points_w: Tensor) -> Tensor:
+        """points_w (N,3) world metres -> (N,C)."""
+        x = normalise(points_w, self.lo, self.hi)
+        return sample_volume(self.data, x) if self.kind == "dense" else sample_planes(self.data, x)
+
+
+class MultiScaleGrid(nn.Module):
+    """K scales of one feature type; forward gives (N,K,C): the scales as K tokens of C channels."""
+
+    def __init__(self, lo: Tensor, hi: Tensor, resolutions: list[float], channels: int, kind: str = "planes"):
+        super().__init__()
+        self.scales = nn.ModuleList(FeatureGrid(lo, hi, r, channels, kind) for r in resolutions)
+        self.channels = int(channels)
+
+    def forward(self, points_w: Tensor) -> Tensor:
+        return torch.stack([grid(points_w) for grid in self.scales], dim=1)

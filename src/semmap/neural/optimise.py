@@ -1,0 +1,91 @@
+"""One optimisation step of the field on a batch of patches, whole-image rendering, and a plain fitting loop."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from semmap.neural.batch import FieldView, RayBatch, sample_patches
+from semmap.neural.field import SemanticField, render_rays
+from semmap.neural.losses import LossWeights, loss_terms
+from semmap.neural.rays import box_range, pixel_rays_world, ray_samples, stratified_depths
+from semmap.neural.render import first_crossing
+
+
+@dataclass(frozen=True)
+class Sampling:
+    """Samples per ray: `stratified` over the part of the ray inside the scene box and `surface` within
+    +-`band` metres of the observed depth (SNI-SLAM: 32 + 8, band = truncation); `coarse` samples locate the
+    surface when a view is rendered without depth; rays start at `near` metres."""
+
+    stratified: int = 32
+    surface: int = 8
+    band: float = 0.06
+    coarse: int = 64
+    near: float = 0.1
+
+
+def step_losses(field: SemanticField, batch: RayBatch, sampling: Sampling, weights: LossWeights,
+                generator: torch.Generator | None = None) -> dict[str, Tensor]:
+    """Render the batch's rays at jittered samples and return the loss terms (see losses.loss_terms)."""
+    near, far = box_range(batch.origins, batch.dirs, field.lo, field.hi, sampling.near)
+    far = torch.maximum(far, near + 1e-3)
+    t = ray_samples(near, far, batch.depth, sampling.stratified, sampling.surface, sampling.band, generator)
+    rendered = render_rays(field, batch.origins, batch.dirs, t)
+    return loss_terms(rendered, batch, weights, field.truncation)
+
+
+@torch.no_grad()
+def render_view(field: SemanticField, K: Tensor, T_wc: Tensor, height: int, width: int, sampling: Sampling,
+                chunk: int = 4096) -> dict[str, Tensor]:
+    """A whole camera image without depth: a coarse pass finds each ray's first surface (SDF sign change),
+    then stratified plus near-surface samples around it are rendered. -> rgb (3,H,W), depth (H,W) metres
+    (normalised by the opacity), probs (C,H,W), opacity (H,W), hit (H,W) bool (a surface was found)."""
+    device = field.lo.device
+    v, u = torch.meshgrid(torch.arange(height, device=device), torch.arange(width, device=device), indexing="ij")
+    uv = torch.stack([u.reshape(-1), v.reshape(-1)], dim=1).to(torch.float32)
+    origins, dirs = pixel_rays_world(K.to(device), T_wc.to(device), uv)
+    outs = {"rgb": [], "depth": [], "sem": [], "opacity": [], "hit": []}
+    for s in range(0, uv.shape[0], chunk):
+        o, d = origins[s:s + chunk], dirs[s:s + chunk]
+        near, far = box_range(o, d, field.lo, field.hi, sampling.near)
+        inside = far > near
+        far = torch.maximum(far, near + 1e-3)
+        t = stratified_depths(near, far, o.shape[0], sampling.coarse, jitter=False, device=device)
+        sdf = field((o[:, None] + t[..., None] * d[:, None]).reshape(-1, 3))["sdf"].reshape(t.shape)
+        surface, found = first_crossing(t, sdf)
+        found &= inside
+        t = ray_samples(near, far, torch.where(found, surface, torch.zeros_like(surface)), sampling.stratified,
+                        sampling.surface, sampling.band, jitter=False)
+        r = render_rays(field, o, d, t)
+        outs["rgb"].append(r["rgb"]), outs["sem"].append(r["sem"]), outs["opacity"].append(r["opacity"])
+        outs["depth"].append(r["depth"] / r["opacity"].clamp_min(1e-6)), outs["hit"].append(found)
+    C = field.num_classes
+    return {"rgb": torch.cat(outs["rgb"]).T.reshape(3, height, width),
+            "depth": torch.cat(outs["depth"]).reshape(height, width),
+            "probs": torch.cat(outs["sem"]).T.reshape(C, height, width),
+            "opacity": torch.cat(outs["opacity"]).reshape(height, width),
+            "hit": torch.cat(outs["hit"]).reshape(height, width)}
+
+
+def make_optimizer(field: SemanticField, grid_lr: float, network_lr: float) -> torch.optim.Optimizer:
+    """Adam with one rate for the feature grids and one for the networks (SNI-SLAM's split)."""
+    groups = field.param_groups()
+    return torch.optim.Adam([{"params": groups["grids"], "lr": grid_lr},
+                             {"params": groups["networks"], "lr": network_lr}])
+
+
+def fit_views(field: SemanticField, views: list[FieldView], iterations: int, optimizer: torch.optim.Optimizer,
+              sampling: Sampling, weights: LossWeights, patches: int, patch_size: int,
+              generator: torch.Generator | None = None) -> dict[str, float]:
+    """`iterations` steps on patches drawn from `views`; returns the last step's terms as floats."""
+    terms: dict[str, Tensor] = {}
+    for _ in range(iterations):
+        batch = sample_patches(views, patches, patch_size, generator)
+        terms = step_losses(field, batch, sampling, weights, generator)
+        optimizer.zero_grad(set_to_none=True)
+        terms["total"].backward()
+        optimizer.step()
+    return {k: float(v.detach()) for k, v in terms.items()}
