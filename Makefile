@@ -18,14 +18,14 @@ $(STAMP): pyproject.toml
 
 DEMO_CKPT := $(DEMO_DIR)/train/checkpoints/last.ckpt
 
-# About 8 minutes on 2 cores (plus 5-6 minutes to render the fifteen synthetic scenes the first time).
+# About 10 minutes on 2 cores (plus about 3 minutes to render the 25 synthetic scenes the first time).
 demo: install
 	$(PY) evaluate.py task=inspect data=synthetic output_dir=$(DEMO_DIR)/inspect
 	$(PY) train.py experiment=mobilenet_rgbd_w05 output_dir=$(DEMO_DIR)/train
 	$(PY) evaluate.py task=segmentation ckpt_path=$(DEMO_CKPT) task.split=test data.every_n=2 \
 		output_dir=$(DEMO_DIR)/segmentation
-	# scene0013_00 is one of the five test rooms of the default split (train 0-4, val 5-9, test 10-14)
-	$(PY) evaluate.py task=maps labels=segmenter ckpt_path=$(DEMO_CKPT) task.scenes=[scene0013_00] poses=orb \
+	# scene0023_00 (a bedroom) is one of the five test rooms of the default split (train 0-14, val 15-19, test 20-24)
+	$(PY) evaluate.py task=maps labels=segmenter ckpt_path=$(DEMO_CKPT) task.scenes=[scene0023_00] poses=orb \
 		map.skip=2 task.threads=1 task.inference_eval_frames=6 task.heldout_frames=6 output_dir=$(DEMO_DIR)/maps
 
 test: install
