@@ -26,7 +26,6 @@ def run() -> dict:
     from semmap.neural.batch import FieldView, sample_patches
     from semmap.neural.evaluate import resized_view
     from semmap.neural.field import SemanticField
-    from semmap.neural.fusion import Fusion  # noqa: F401 - documented stage
     from semmap.neural.grids import normalise
     from semmap.neural.losses import LossWeights, loss_terms
     from semmap.neural.optimise import Sampling, make_optimizer, render_view

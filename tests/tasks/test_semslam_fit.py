@@ -2,7 +2,6 @@
 mesh; the field scored beside the other maps in task=maps; bad input as one line."""
 
 import json
-from pathlib import Path
 
 import pytest
 import torch
@@ -112,3 +111,23 @@ def test_frames_without_depth_are_refused():
     track = PoseTrack([torch.eye(4)], torch.zeros(1, dtype=torch.float64), ["s"], ["0"], [0])
     with pytest.raises(SemmapError, match="s/0 has no depth"):
         labelled_views([frame], track, lambda f: None, (8, 8), progress=False)
+
+
+def test_a_segmenter_gives_probabilities_and_features(tmp_path, synthetic):
+    from semmap.models import mobilenet_rgbd, save_segmenter
+
+    torch.manual_seed(0)
+    ckpt = save_segmenter(mobilenet_rgbd(width_mult=0.25).eval(), tmp_path / "seg.ckpt", max_depth=10.0)
+    result = run_main("train.py", ["experiment=semslam", *SMALL, "data.every_n=6", "labels=segmenter",
+                                   f"labels.ckpt_path={ckpt}", "trainer.max_steps=2", "trainer.val_check_interval=2",
+                                   f"output_dir={tmp_path / 'run'}"])
+    assert result.code == 0, result.stderr[-3000:]
+    report = json.loads((tmp_path / "run" / "report.json").read_text())
+    assert report["labels"] == "segmenter" and "feat" in report["loss_first"]  # the feature loss is on
+    field, _ = load_field(tmp_path / "run" / "checkpoints" / "last.ckpt")
+    assert field.feature_dim > 0
+
+
+def test_labels_segmenter_without_a_checkpoint_is_one_line(tmp_path):
+    result = run_main("train.py", ["experiment=semslam", *SMALL, "labels=segmenter", f"output_dir={tmp_path}"])
+    assert_user_error(result, "labels.ckpt_path")
