@@ -20,6 +20,7 @@ from semmap.neural.evaluate import score_views
 from semmap.neural.field import SemanticField
 from semmap.neural.losses import LossWeights
 from semmap.neural.optimise import Sampling, make_optimizer, step_losses
+from semmap.utils.probabilities import predicted_labels
 
 log = logging.getLogger(__name__)
 
@@ -59,7 +60,7 @@ class FieldViews(L.LightningDataModule):
 def panel(view: FieldView, labels: torch.Tensor, rendered: dict, max_depth: float) -> np.ndarray:
     """Input colour, depth and labels over the rendered colour, depth and semantics: (2H, 3W, 3) uint8."""
     to_u8 = lambda x: (x.detach().cpu().permute(1, 2, 0).clamp(0, 1).numpy() * 255).astype(np.uint8)  # noqa: E731
-    given = torch.where(view.labelled, view.probs[1:].argmax(dim=0) + 1, torch.zeros_like(labels))
+    given = torch.where(view.labelled, predicted_labels(view.probs, dim=0), torch.zeros_like(labels))
     top = np.concatenate([to_u8(view.rgb), depth_colours(view.depth, max_depth), colorize(given)], axis=1)
     depth = torch.where(rendered["hit"], rendered["depth"], torch.zeros_like(rendered["depth"]))
     bottom = np.concatenate([to_u8(rendered["rgb"]), depth_colours(depth, max_depth), colorize(labels)], axis=1)

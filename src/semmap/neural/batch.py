@@ -8,6 +8,7 @@ import torch
 from torch import Tensor
 
 from semmap.neural.rays import pixel_rays_world
+from semmap.utils.probabilities import predicted_labels
 
 
 @dataclass
@@ -63,7 +64,7 @@ def sample_patches(views: list[FieldView], patches: int, size: int, generator: t
         origins, dirs = pixel_rays_world(view.K, view.T_wc, uv)
         probs = view.probs[:, v, u].T
         labelled = view.labelled[v, u]
-        labels = torch.where(labelled, probs[:, 1:].argmax(dim=1) + 1, torch.zeros_like(v))
+        labels = torch.where(labelled, predicted_labels(probs, dim=1), torch.zeros_like(v))
         features = None
         if view.features is not None:
             features = view.features[:, v, u].T

@@ -15,6 +15,7 @@ from semmap.neural.field import SemanticField
 from semmap.neural.optimise import Sampling, render_view
 from semmap.neural.rays import resized_intrinsics
 from semmap.utils.metrics import confusion_matrix, metrics_from_confusion
+from semmap.utils.probabilities import predicted_labels
 
 
 def scaled_view(view: FieldView, scale: float) -> FieldView:
@@ -60,10 +61,10 @@ class ViewScores:
 
     def add(self, view: FieldView, rendered: dict[str, Tensor], min_opacity: float) -> None:
         shown = rendered["hit"] & (rendered["opacity"] >= min_opacity)
-        labels = torch.where(shown, rendered["probs"][1:].argmax(dim=0) + 1, torch.zeros_like(shown, dtype=torch.int64))
+        labels = torch.where(shown, predicted_labels(rendered["probs"], dim=0), torch.zeros_like(shown, dtype=torch.int64))
         if view.truth is not None:
             self.confusion += confusion_matrix(labels, view.truth, self.num_classes)
-            given = torch.where(view.labelled, view.probs[1:].argmax(dim=0) + 1, torch.zeros_like(view.truth))
+            given = torch.where(view.labelled, predicted_labels(view.probs, dim=0), torch.zeros_like(view.truth))
             self.input_confusion += confusion_matrix(given, view.truth, self.num_classes)
         valid = shown & (view.depth > 0)
         self.depth_error += float((rendered["depth"] - view.depth).abs()[valid].sum())

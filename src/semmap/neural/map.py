@@ -19,12 +19,13 @@ from semmap.neural.bounds import bounds_from_views
 from semmap.neural.checkpoint import load_field
 from semmap.neural.field import SemanticField
 from semmap.neural.losses import LossWeights
-from semmap.neural.mesh import extract_mesh, query, write_mesh_ply
+from semmap.neural.mesh import extract_mesh, write_mesh_ply
 from semmap.neural.optimise import Sampling, fit_views, make_optimizer, render_view
 from semmap.neural.rays import resized_intrinsics
 from semmap.observation import Observation
 from semmap.types import MapElements, Rendering
 from semmap.utils.io import atomic_path
+from semmap.utils.probabilities import predicted_labels
 
 log = logging.getLogger(__name__)
 
@@ -92,7 +93,7 @@ class NeuralFieldMap:
         h, w = max(1, round(height * self.render_scale)), max(1, round(width * self.render_scale))
         r = render_view(self._fitted(), resized_intrinsics(K, height, width, h, w), T_wc, h, w, self.sampling)
         shown = r["hit"] & (r["opacity"] >= self.min_opacity)
-        labels = torch.where(shown, r["probs"][1:].argmax(dim=0) + 1, torch.zeros_like(shown, dtype=torch.int64))
+        labels = torch.where(shown, predicted_labels(r["probs"], dim=0), torch.zeros_like(shown, dtype=torch.int64))
         depth = torch.where(shown, r["depth"], torch.full_like(r["depth"], float("inf")))
         up = lambda x, mode: F.interpolate(x[None].float(), size=(height, width), mode=mode)[0]  # noqa: E731
         labels = up(labels[None], "nearest")[0].long()
@@ -104,10 +105,8 @@ class NeuralFieldMap:
         """Points of the surface: the vertices of the field's mesh at element_resolution, with their classes."""
         mesh = extract_mesh(self._fitted(), self.element_resolution)
         positions = torch.as_tensor(mesh["vertices"], dtype=torch.float32)
-        at = query(self.field, positions.to(self.device)) if len(positions) else None
-        probs = torch.softmax(at["sem"], dim=1).cpu() if at is not None else torch.zeros(0, self.num_classes)
-        return MapElements(positions, torch.as_tensor(mesh["labels"], dtype=torch.int64),
-                           probs.max(dim=1).values if len(positions) else torch.zeros(0),
+        probs = torch.as_tensor(mesh["probs"], dtype=torch.float32)
+        return MapElements(positions, torch.as_tensor(mesh["labels"], dtype=torch.int64), probs.max(dim=1).values,
                            torch.as_tensor(mesh["colours"], dtype=torch.float32), 0.0, probs, dense=True)
 
     def nbytes(self) -> int:

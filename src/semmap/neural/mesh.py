@@ -11,6 +11,7 @@ from torch import Tensor
 from semmap.classes import PALETTE
 from semmap.neural.field import SemanticField
 from semmap.utils.io import atomic_path
+from semmap.utils.probabilities import predicted_labels
 
 
 @torch.no_grad()
@@ -29,20 +30,22 @@ def grid_points(lo: Tensor, hi: Tensor, resolution: float) -> tuple[Tensor, tupl
 
 def extract_mesh(field: SemanticField, resolution: float = 0.05) -> dict[str, np.ndarray]:
     """Marching cubes on the field's SDF: vertices (V,3) world metres, faces (F,3), labels (V,) (1..C-1),
-    colours (V,3) in [0,1]. Empty arrays when the field holds no zero crossing."""
+    colours (V,3) in [0,1], probs (V,C). Empty arrays when the field holds no zero crossing."""
     from skimage.measure import marching_cubes
 
     points, shape = grid_points(field.lo.cpu(), field.hi.cpu(), resolution)
     sdf = query(field, points.to(field.lo.device))["sdf"].cpu().reshape(shape).numpy()
     if not (sdf.min() < 0 < sdf.max()):
         return {"vertices": np.zeros((0, 3), np.float32), "faces": np.zeros((0, 3), np.int64),
-                "labels": np.zeros(0, np.int64), "colours": np.zeros((0, 3), np.float32)}
+                "labels": np.zeros(0, np.int64), "colours": np.zeros((0, 3), np.float32),
+                "probs": np.zeros((0, field.num_classes), np.float32)}
     verts, faces, _, _ = marching_cubes(sdf, level=0.0, spacing=(resolution,) * 3)
     verts_w = torch.as_tensor(verts.copy(), dtype=torch.float32) + field.lo.cpu()
     at = query(field, verts_w.to(field.lo.device))
-    labels = (at["sem"][:, 1:].argmax(dim=1) + 1).cpu().numpy()
-    return {"vertices": verts_w.numpy(), "faces": faces.astype(np.int64), "labels": labels,
-            "colours": at["rgb"].cpu().numpy()}
+    probs = torch.softmax(at["sem"], dim=1).cpu()
+    return {"vertices": verts_w.numpy(), "faces": faces.astype(np.int64),
+            "labels": predicted_labels(probs, dim=1).numpy(), "colours": at["rgb"].cpu().numpy(),
+            "probs": probs.numpy()}
 
 
 def write_mesh_ply(path: str | Path, mesh: dict[str, np.ndarray]) -> Path:
