@@ -42,3 +42,33 @@ eval_scale: 0.5          # validation during fitting renders the held-out views 
 min_opacity: 0.5         # rendered pixels less opaque show nothing
 log_images: 2            # held-out views shown as TensorBoard panels
 mesh_resolution: 0.04    # metres: marching-cubes grid of DIR/mesh.ply
+# Online tracking and mapping (evaluate.py task=semslam; the paper's section 3.4)
+online_margin: 1.0       # ours: metres around the first frame's box when mapper.bounds is null (a live system
+                         # knows only its first view; depth beyond the box cannot be mapped)
+tracking:                # poses=semslam: each new frame's pose, the field frozen
+  mode: surface          # ours: surface (the losses at the observed surface points, one query per pixel) | render (the paper: rendered losses)
+  iterations: 30         # ours (SNI-SLAM: 8)
+  pixels: 768            # ours (SNI-SLAM: 2000 pixels)
+  patches: 4             # mode render: 4 patches of 8x8 = 256 pixels (ours)
+  patch_size: 8
+  lr_translation: 0.01   # ours (SNI-SLAM: 0.002), decayed to a tenth along a cosine
+  lr_rotation: 0.005     # ours (SNI-SLAM: 0.001)
+  stratified: 8          # ours: fewer samples along the ray than mapping (SNI-SLAM tracks with its 32 + 8)
+  surface: 8             # SNI-SLAM: near-surface samples
+  rgb_scale: 0.1         # ours: tracking weighs the loss terms as mapping (mapper.weights) times these: measured on
+  sem_scale: 0.25        # a field mapped with known poses, colour and semantics at full weight pull the tracked
+  depth_scale: 2.5       # pose 1-2 cm off the truth, depth alone 0.3-0.6 cm (the CPU field's colour is blurred)
+  max_loss_ratio: 1.05   # ours: a frame fails when its loss at the tracked pose exceeds 1.05x that at the guess
+  max_translation: 0.1   # ours: ... or the pose moves more than 10 cm ...
+  max_rotation_deg: 10.0 # ours: ... or 10 degrees from the constant-velocity guess
+mapping:
+  first_iterations: 100  # ours (SNI-SLAM: 1000 on the first frame)
+  iterations: 8          # ours (SNI-SLAM: 15)
+  every: 3               # ours: map every 3rd frame
+  window: 5              # SNI-SLAM: the current frame and 4 keyframes
+  keyframe_every: 5      # ours: every 5th frame (not held out, not failed) becomes a keyframe
+  selection: recent      # recent (the last keyframes) | random (a random draw from all keyframes)
+  patches: 8             # ours: 8 patches of 8x8 = 512 pixels (SNI-SLAM: 4000)
+  patch_size: 8
+  stratified: 16         # ours: samples per ray while mapping online (SNI-SLAM: 32; fitting uses mapper.sampling)
+  surface: 8             # SNI-SLAM: near-surface samples

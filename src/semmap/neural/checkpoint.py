@@ -42,3 +42,15 @@ def load_field(path: str | Path, map_location="cpu") -> tuple[SemanticField, dic
     except RuntimeError as error:
         raise DataError(path, f"its weights do not fit the field it describes ({str(error).splitlines()[0]})") from None
     return field.eval(), meta
+
+
+def save_field(path: str | Path, field: SemanticField, **extra) -> Path:
+    """Write the field as load_field reads it (the same layout as train.py experiment=semslam's checkpoints),
+    atomically: an earlier checkpoint at `path` stays whole until the new one is complete."""
+    from semmap.utils.io import atomic_path
+
+    checkpoint = {"state_dict": {PREFIX + k: v.detach().cpu() for k, v in field.state_dict().items()},
+                  META_KEY: field_meta(field, **extra)}
+    with atomic_path(path) as tmp:
+        torch.save(checkpoint, tmp)
+    return Path(path)

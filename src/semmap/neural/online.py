@@ -1,0 +1,163 @@
+"""Online Sem-SLAM: each new frame is tracked against the field (or takes a given pose), and every few frames the
+field is mapped on pixels from a window of keyframes (the paper's section 3.4, SNI-SLAM's schedule)."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field as dc_field, replace
+
+import torch
+from torch import Tensor
+
+from semmap.errors import SemmapError
+from semmap.neural.batch import FieldView, sample_patches
+from semmap.neural.field import SemanticField
+from semmap.neural.losses import LossWeights
+from semmap.neural.optimise import Sampling, make_optimizer, step_losses
+from semmap.neural.tracking import TrackingSettings, TrackResult, constant_velocity, track_view
+
+SELECTIONS = ("recent", "random")
+
+
+class FieldDiverged(SemmapError):
+    """A mapping or tracking loss became NaN or infinite at a named frame."""
+
+
+@dataclass(frozen=True)
+class MappingSettings:
+    """first_iterations on the first frame, then `iterations` every `every` frames on `patches` patches of
+    `patch_size` pixels (`stratified` + `surface` samples per ray) drawn from the current frame and up to window - 1 keyframes (`selection`: the most recent
+    ones, or a random draw from all); a frame becomes a keyframe every `keyframe_every` frames."""
+
+    first_iterations: int = 100
+    iterations: int = 10
+    every: int = 5
+    window: int = 5
+    keyframe_every: int = 5
+    selection: str = "recent"
+    patches: int = 8
+    patch_size: int = 8
+    stratified: int = 16
+    surface: int = 8
+
+
+@dataclass
+class FrameRecord:
+    """What the loop did with one frame: its pose (4,4), whether it was tracked and failed (and why), held out,
+    a keyframe, mapped after; seconds spent tracking and mapping; the last losses."""
+
+    index: int
+    name: str
+    T_wc: Tensor
+    tracked: bool = False
+    failed: bool = False
+    reason: str = ""
+    heldout: bool = False
+    keyframe: bool = False
+    mapped: bool = False
+    track_seconds: float = 0.0
+    map_seconds: float = 0.0
+    track_loss: float = math.nan
+    map_loss: float = math.nan
+
+
+def select_window(keyframes: list[FieldView], size: int, selection: str, generator: torch.Generator) -> list[FieldView]:
+    """Up to `size` keyframes: the last ones ('recent') or a random draw ('random')."""
+    if selection not in SELECTIONS:
+        raise ValueError(f"keyframe selection must be one of {', '.join(SELECTIONS)}, got {selection!r}")
+    if size <= 0 or not keyframes:
+        return []
+    if selection == "recent" or len(keyframes) <= size:
+        return keyframes[-size:]
+    pick = torch.randperm(len(keyframes), generator=generator)[:size].sort().values
+    return [keyframes[i] for i in pick.tolist()]
+
+
+@dataclass
+class OnlineSLAM:
+    """The state of one online run over a sequence; `step(view, T_given, heldout)` processes the next frame.
+
+    tracking None: every frame needs a given pose (poses=gt|file: mapping only). The first frame always needs one.
+    """
+
+    field: SemanticField
+    sampling: Sampling
+    weights: LossWeights
+    mapping: MappingSettings
+    tracking: TrackingSettings | None = None
+    grid_lr: float = 0.01
+    network_lr: float = 0.001
+    seed: int = 0
+    records: list[FrameRecord] = dc_field(default_factory=list)
+    keyframes: list[FieldView] = dc_field(default_factory=list)
+
+    def __post_init__(self):
+        self.optimizer = make_optimizer(self.field, self.grid_lr, self.network_lr)
+        self.generator = torch.Generator().manual_seed(self.seed)
+        self._since_map = 0
+        self._map_sampling = replace(self.sampling, stratified=self.mapping.stratified, surface=self.mapping.surface)
+
+    def guess(self) -> Tensor:
+        """The constant-velocity guess of the next pose: the motion between the last two frames that did not fail,
+        applied to the last frame (failed frames keep their guess, so errors do not compound)."""
+        good = [r for r in self.records if not r.failed][-2:]
+        last = self.records[-1].T_wc
+        if len(good) < 2:
+            return last.clone()
+        return constant_velocity(good[0].T_wc, good[1].T_wc) if good[1] is self.records[-1] else \
+            last @ (torch.linalg.inv(good[0].T_wc) @ good[1].T_wc)
+
+    def step(self, view: FieldView, T_given: Tensor | None = None, heldout: bool = False) -> FrameRecord:
+        """Track (or take T_given), then map when it is time; view.T_wc is not read."""
+        index = len(self.records)
+        record = FrameRecord(index, view.name, torch.eye(4), heldout=heldout)
+        if T_given is not None:
+            record.T_wc = T_given.to(torch.float32)
+        elif index == 0:
+            raise SemmapError(f"frame {view.name}: the first frame needs a pose to start from")
+        elif self.tracking is None:
+            raise SemmapError(f"frame {view.name} has no pose and tracking is off")
+        else:
+            started = time.perf_counter()
+            try:
+                result: TrackResult = track_view(self.field, view, self.guess(), self.tracking, self.weights,
+                                                 self.sampling, self.generator)
+            except FloatingPointError as error:
+                raise FieldDiverged(f"frame {view.name} (index {index}): {error}") from None
+            record.track_seconds = time.perf_counter() - started
+            record.T_wc, record.tracked, record.failed, record.reason = result.T_wc, True, result.failed, result.reason
+            record.track_loss = result.loss_tracked
+        self.records.append(record)
+        posed_view = replace(view, T_wc=record.T_wc)
+        usable = not heldout and not record.failed
+        if usable and (index == 0 or index % self.mapping.keyframe_every == 0):
+            record.keyframe = True
+        self._since_map += 1
+        if usable and (index == 0 or self._since_map >= self.mapping.every):
+            started = time.perf_counter()
+            iterations = self.mapping.first_iterations if index == 0 else self.mapping.iterations
+            window = select_window(self.keyframes, self.mapping.window - 1, self.mapping.selection, self.generator)
+            record.map_loss = self.map(window + [posed_view], iterations, view.name, index)
+            record.map_seconds = time.perf_counter() - started
+            record.mapped = True
+            self._since_map = 0
+        if record.keyframe:
+            self.keyframes.append(posed_view)
+        return record
+
+    def map(self, views: list[FieldView], iterations: int, name: str, index: int) -> float:
+        """`iterations` steps on the views' patches -> the last total loss; FieldDiverged on a non-finite one."""
+        total = math.nan
+        for _ in range(iterations):
+            batch = sample_patches(views, self.mapping.patches, self.mapping.patch_size, self.generator)
+            terms = step_losses(self.field, batch, self._map_sampling, self.weights, self.generator)
+            bad = [k for k, v in terms.items() if not bool(torch.isfinite(v))]
+            if bad:
+                raise FieldDiverged(f"frame {name} (index {index}): the mapping loss became non-finite "
+                                    f"({', '.join(bad)}): lower the learning rates (mapper.grid_lr, mapper.network_lr)")
+            self.optimizer.zero_grad(set_to_none=True)
+            terms["total"].backward()
+            self.optimizer.step()
+            total = float(terms["total"].detach())
+        return total

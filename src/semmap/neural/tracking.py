@@ -1,0 +1,204 @@
+"""Camera tracking against a frozen field: a small se(3) update of a pose guess, fitted to the frame's pixels."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from dataclasses import dataclass, replace
+
+import torch
+from kornia.geometry.liegroup import Se3
+from torch import Tensor
+
+from semmap.geometry.se3 import invert, rotation_angle
+from semmap.neural.batch import FieldView, RayBatch, sample_patches
+from semmap.neural.field import SemanticField
+from semmap.neural.losses import LossWeights
+from semmap.neural.optimise import Sampling, step_losses
+from semmap.utils.probabilities import predicted_labels
+
+
+MODES = ("surface", "render")
+
+
+@dataclass(frozen=True)
+class TrackingSettings:
+    """`iterations` of Adam on the pose update (rates decayed to a tenth along a cosine), mode 'render': the
+    rendering losses on `patches` patches of `patch_size` pixels with `stratified` + `surface` samples per ray
+    (SNI-SLAM: 8 iterations on 2000 pixels, lr 0.002 translation and 0.001 rotation); mode 'surface': the same
+    colour, depth and semantic terms at `pixels` observed surface points (the pixel's depth back-projected: its
+    signed distance should be 0, its colour and class the pixel's), one field query per pixel instead of one per
+    sample. The frame fails when the loss rises above `max_loss_ratio` times its value at the guess, or when the
+    pose moves more than `max_translation` metres or `max_rotation_deg` degrees from the guess. """
+
+    mode: str = "surface"
+    iterations: int = 8
+    pixels: int = 2000
+    patches: int = 4
+    patch_size: int = 8
+    lr_translation: float = 0.002
+    lr_rotation: float = 0.001
+    stratified: int = 8
+    surface: int = 8
+    rgb_scale: float = 0.1
+    sem_scale: float = 0.25
+    depth_scale: float = 2.5
+    max_loss_ratio: float = 1.05
+    max_translation: float = 0.1
+    max_rotation_deg: float = 10.0
+
+
+@dataclass
+class TrackResult:
+    """T_wc (4,4) float32 the tracked pose (the guess where the frame failed), failed and why, the check-batch
+    loss at the guess and at the result, and how far the pose moved (metres, degrees)."""
+
+    T_wc: Tensor
+    failed: bool
+    reason: str
+    loss_guess: float
+    loss_tracked: float
+    moved_m: float
+    moved_deg: float
+
+
+def constant_velocity(T_prev2: Tensor | None, T_prev: Tensor) -> Tensor:
+    """The next pose if the camera keeps the motion of its last two frames: T_prev (T_prev2^-1 T_prev)."""
+    if T_prev2 is None:
+        return T_prev.clone()
+    return T_prev @ (invert(T_prev2) @ T_prev)
+
+
+def se3_update(T: Tensor, rho: Tensor, phi: Tensor) -> Tensor:
+    """T (4,4) moved by exp([rho, phi]) in its own (camera) frame: T exp(xi); rho metres, phi a rotation vector."""
+    return T @ Se3.exp(torch.cat([rho, phi])[None]).matrix()[0]
+
+
+def pose_change(T_a: Tensor, T_b: Tensor) -> tuple[float, float]:
+    """(metres, degrees) between two poses (4,4)."""
+    E = invert(T_a.double()) @ T_b.double()
+    return float(E[:3, 3].norm()), float(torch.rad2deg(rotation_angle(E[None, :3, :3]))[0])
+
+
+@contextlib.contextmanager
+def frozen(field: SemanticField):
+    """The field's parameters take no gradient inside the block (tracking moves the pose only)."""
+    flags = [p.requires_grad for p in field.parameters()]
+    for p in field.parameters():
+        p.requires_grad_(False)
+    try:
+        yield field
+    finally:
+        for p, flag in zip(field.parameters(), flags):
+            p.requires_grad_(flag)
+
+
+def camera_batch(view: FieldView, patches: int, size: int, generator: torch.Generator | None) -> RayBatch:
+    """Patches of the view with rays in its camera frame (origins 0, directions with z = 1)."""
+    return sample_patches([replace(view, T_wc=torch.eye(4))], patches, size, generator)
+
+
+def posed(batch: RayBatch, T_wc: Tensor) -> RayBatch:
+    """A camera-frame batch with its rays moved to the world by T_wc (4,4) (differentiable in T_wc)."""
+    return replace(batch, origins=T_wc[:3, 3].expand_as(batch.dirs), dirs=batch.dirs @ T_wc[:3, :3].T)
+
+
+@dataclass
+class SurfacePoints:
+    """Observed surface points of a view in its camera frame: points (N,3) metres, rgb (N,3), labels (N,) int64
+    (arg-max over classes 1..C-1), labelled (N,) bool."""
+
+    points: Tensor
+    rgb: Tensor
+    labels: Tensor
+    labelled: Tensor
+
+
+def surface_points(view: FieldView, count: int, generator: torch.Generator | None = None) -> SurfacePoints:
+    """`count` random pixels with depth, back-projected into the camera frame."""
+    v, u = torch.nonzero(view.depth > 0, as_tuple=True)
+    if v.numel() == 0:
+        raise ValueError(f"view {view.name} has no depth")
+    pick = torch.randint(v.numel(), (min(count, v.numel()),), generator=generator)
+    v, u = v[pick], u[pick]
+    z = view.depth[v, u]
+    K = view.K
+    points = torch.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], dim=1)
+    probs = view.probs[:, v, u].T
+    labelled = view.labelled[v, u]
+    labels = torch.where(labelled, predicted_labels(probs, dim=1), torch.zeros_like(v))
+    return SurfacePoints(points.to(torch.float32), view.rgb[:, v, u].T, labels, labelled)
+
+
+def surface_loss(field: SemanticField, obs: SurfacePoints, T_wc: Tensor, weights: LossWeights) -> Tensor:
+    """depth: |sdf| of the observed points moved to the world (in truncations, capped at one: points in unmapped
+    space, whose distance means nothing yet, pull no harder than a truncation); colour: L1 to the pixels' colour;
+    semantics: cross-entropy of the labelled pixels' classes; weighted as the mapping losses."""
+    out = field(obs.points @ T_wc[:3, :3].T + T_wc[:3, 3])
+    total = weights.depth * (out["sdf"].abs() / field.truncation).clamp(max=1.0).mean()
+    total = total + weights.rgb * (out["rgb"] - obs.rgb).abs().mean()
+    if weights.sem > 0 and bool(obs.labelled.any()):
+        logp = torch.log_softmax(out["sem"][obs.labelled], dim=1)
+        total = total + weights.sem * -logp.gather(1, obs.labels[obs.labelled][:, None]).mean()
+    return total
+
+
+def track_view(field: SemanticField, view: FieldView, T_guess: Tensor, settings: TrackingSettings,
+               weights: LossWeights, sampling: Sampling, generator: torch.Generator | None = None) -> TrackResult:
+    """Fit the pose of `view` (its own T_wc is not read) starting from T_guess (4,4), the field frozen.
+
+    Raises FloatingPointError when the loss is not finite (the caller names the frame)."""
+    if settings.mode not in MODES:
+        raise ValueError(f"tracking mode must be one of {', '.join(MODES)}, got {settings.mode!r}")
+    T_guess = T_guess.to(torch.float32)
+    weights = replace(weights, rgb=weights.rgb * settings.rgb_scale, sem=weights.sem * settings.sem_scale,
+                      depth=weights.depth * settings.depth_scale)
+    rho = torch.zeros(3, requires_grad=True)
+    phi = torch.zeros(3, requires_grad=True)
+    optimizer = torch.optim.Adam([{"params": [rho], "lr": settings.lr_translation},
+                                  {"params": [phi], "lr": settings.lr_rotation}])
+    steps = max(settings.iterations, 1)
+    schedule = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda k: 0.1 + 0.45 * (1 + math.cos(math.pi * k / steps)))
+    if settings.mode == "surface":
+        obs = surface_points(view, settings.pixels, generator)
+        loss_at = lambda T: surface_loss(field, obs, T, weights)  # noqa: E731
+        check_loss = lambda T: float(loss_at(T))  # noqa: E731
+    else:
+        samples = replace(sampling, stratified=settings.stratified, surface=settings.surface)
+        check = camera_batch(view, settings.patches, settings.patch_size, generator)
+        check_generator = torch.Generator().manual_seed(int(torch.randint(2 ** 31, (1,), generator=generator)))
+        state = check_generator.get_state()
+
+        def loss_at(T: Tensor) -> Tensor:
+            batch = camera_batch(view, settings.patches, settings.patch_size, generator)
+            return step_losses(field, posed(batch, T), samples, weights, generator)["total"]
+
+        def check_loss(T: Tensor) -> float:
+            check_generator.set_state(state)  # the same samples along the same pixels at the guess and the result
+            return float(step_losses(field, posed(check, T), samples, weights, check_generator)["total"])
+
+    with frozen(field):
+        with torch.no_grad():
+            loss_guess = check_loss(T_guess)
+        if not math.isfinite(loss_guess):
+            raise FloatingPointError("the tracking loss at the pose guess is not finite")
+        for _ in range(settings.iterations):
+            total = loss_at(se3_update(T_guess, rho, phi))
+            if not bool(torch.isfinite(total)):
+                raise FloatingPointError("the tracking loss became non-finite")
+            optimizer.zero_grad(set_to_none=True)
+            total.backward()
+            optimizer.step()
+            schedule.step()
+        with torch.no_grad():
+            T = se3_update(T_guess, rho, phi)
+            loss_tracked = check_loss(T)
+    moved_m, moved_deg = pose_change(T_guess, T)
+    reason = ""
+    if not math.isfinite(loss_tracked):
+        raise FloatingPointError("the tracking loss at the tracked pose is not finite")
+    if loss_tracked > settings.max_loss_ratio * loss_guess:
+        reason = f"the loss did not drop ({loss_guess:.4f} -> {loss_tracked:.4f})"
+    elif moved_m > settings.max_translation or moved_deg > settings.max_rotation_deg:
+        reason = f"the pose jumped {100 * moved_m:.1f} cm / {moved_deg:.1f} deg from its guess"
+    return TrackResult(T_guess if reason else T, bool(reason), reason, loss_guess, loss_tracked, moved_m, moved_deg)
