@@ -60,7 +60,8 @@ tracking:                # poses=semslam: each new frame's pose, the field froze
   depth_scale: 2.5       # pose 1-2 cm off the truth, depth alone 0.3-0.6 cm (the CPU field's colour is blurred)
   max_loss_ratio: 1.05   # ours: a frame fails when its loss at the tracked pose exceeds 1.05x that at the guess
   max_translation: 0.1   # ours: ... or the pose moves more than 10 cm ...
-  max_rotation_deg: 10.0 # ours: ... or 10 degrees from the constant-velocity guess
+  max_rotation_deg: 10.0 # ours: ... or 10 degrees from the constant-velocity guess ...
+  max_loss_growth: 1.5   # ours: ... or its loss is over 1.5x the median of the last ten good frames (the map is lost)
 mapping:
   first_iterations: 100  # ours (SNI-SLAM: 1000 on the first frame)
   iterations: 8          # ours (SNI-SLAM: 15)

@@ -79,6 +79,8 @@ class OnlineSLAM:
     """The state of one online run over a sequence; `step(view, T_given, heldout)` processes the next frame.
 
     tracking None: every frame needs a given pose (poses=gt|file: mapping only). The first frame always needs one.
+    A tracked frame also fails when its loss exceeds tracking.max_loss_growth times the median of the last ten good frames'
+    (the tracker has lost the map: the loss still drops from its guess, but to a worse fit than before).
     """
 
     field: SemanticField
@@ -128,6 +130,14 @@ class OnlineSLAM:
             record.track_seconds = time.perf_counter() - started
             record.T_wc, record.tracked, record.failed, record.reason = result.T_wc, True, result.failed, result.reason
             record.track_loss = result.loss_tracked
+            recent = [r.track_loss for r in self.records if r.tracked and not r.failed][-10:]
+            if not record.failed and len(recent) >= 3:
+                typical = float(torch.tensor(recent).median())
+                growth = self.tracking.max_loss_growth
+                if result.loss_tracked > growth * typical:
+                    record.T_wc, record.failed = self.guess(), True
+                    record.reason = (f"the tracked loss {result.loss_tracked:.4f} is over {growth:g}x "
+                                     f"the recent median {typical:.4f}: the map is lost")
         self.records.append(record)
         posed_view = replace(view, T_wc=record.T_wc)
         usable = not heldout and not record.failed

@@ -44,6 +44,7 @@ class TrackingSettings:
     sem_scale: float = 0.25
     depth_scale: float = 2.5
     max_loss_ratio: float = 1.05
+    max_loss_growth: float = 1.5
     max_translation: float = 0.1
     max_rotation_deg: float = 10.0
 

@@ -99,7 +99,7 @@ MAPPER = {
     "tracking.iterations": integer(0), "tracking.mode": choice("surface", "render"), "tracking.pixels": count, "tracking.patches": count,
     "tracking.patch_size": integer(3, note="pixels per patch side (SSIM needs at least 3)"),
     "tracking.lr_translation": positive, "tracking.lr_rotation": positive, "tracking.stratified": integer(0),
-    "tracking.surface": integer(0), "tracking.max_loss_ratio": positive, "tracking.rgb_scale": nonnegative,
+    "tracking.surface": integer(0), "tracking.max_loss_ratio": positive, "tracking.max_loss_growth": number(above=1), "tracking.rgb_scale": nonnegative,
     "tracking.sem_scale": nonnegative, "tracking.depth_scale": nonnegative, "tracking.max_translation": positive,
     "tracking.max_rotation_deg": number(above=0, hi=180),
     "mapping.first_iterations": count, "mapping.iterations": integer(0), "mapping.every": count,

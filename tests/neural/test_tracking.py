@@ -1,0 +1,120 @@
+"""Tracking against a frozen field: a planted pose offset of a few centimetres and degrees is recovered on a field
+fitted with ground-truth poses; a guess far off is reported as a failure, not kept; the pose algebra is exact."""
+
+import math
+
+import pytest
+import torch
+from kornia.geometry.liegroup import So3
+
+from semmap.geometry.se3 import invert
+from semmap.labels import GroundTruthLabels
+from semmap.neural.batch import FieldView
+from semmap.neural.bounds import bounds_from_views
+from semmap.neural.evaluate import resized_view
+from semmap.neural.field import SemanticField
+from semmap.neural.losses import LossWeights
+from semmap.neural.online import select_window
+from semmap.neural.optimise import Sampling, fit_views, make_optimizer
+from semmap.neural.tracking import TrackingSettings, constant_velocity, pose_change, se3_update, track_view
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+SIZE = (60, 80)
+SAMPLING = Sampling(stratified=16, surface=8, coarse=32)
+
+
+def offset(translation, degrees_about_y) -> torch.Tensor:
+    T = torch.eye(4)
+    T[:3, 3] = torch.tensor(translation)
+    T[:3, :3] = So3.exp(torch.tensor([[0.0, math.radians(degrees_about_y), 0.0]])).matrix()[0]
+    return T
+
+
+@pytest.fixture(scope="module")
+def field_and_views(synthetic):
+    frames = synthetic.select_scenes(["scene0001_00"])
+    source = GroundTruthLabels()
+    views = []
+    for i in range(0, 16):
+        f = frames[i]
+        p = source(f)
+        views.append(resized_view(FieldView(f.rgb, f.depth[0], p.probs, p.labelled, f.intrinsics.K,
+                                            f.T_wc.float(), truth=f.label), *SIZE))
+    lo, hi = bounds_from_views([v.depth for v in views], [v.K for v in views], [v.T_wc for v in views], 0.3)
+    torch.manual_seed(0)
+    field = SemanticField(lo, hi, 21, geo_resolutions=(0.24, 0.06), app_resolutions=(0.24, 0.06), channels=8)
+    optimizer = make_optimizer(field, 0.01, 0.001)
+    fit_views(field, views, 150, optimizer, SAMPLING, LossWeights(), 8, 8, torch.Generator().manual_seed(0))
+    return field.eval(), views
+
+
+@pytest.mark.parametrize("frame", [3, 10])
+def test_a_planted_offset_is_recovered(field_and_views, frame):
+    field, views = field_and_views
+    view = views[frame]
+    guess = view.T_wc @ offset([0.03, -0.02, 0.01], 2.0)
+    before_m, before_deg = pose_change(guess, view.T_wc)
+    settings = TrackingSettings(iterations=60, pixels=1500, lr_translation=0.01, lr_rotation=0.005)
+    result = track_view(field, view, guess, settings, LossWeights(), SAMPLING, torch.Generator().manual_seed(1))
+    after_m, after_deg = pose_change(result.T_wc, view.T_wc)
+    assert not result.failed, result.reason
+    assert result.loss_tracked < 0.8 * result.loss_guess
+    assert before_m > 0.035 and before_deg > 1.9
+    assert after_m < 0.4 * before_m and after_m < 0.015, (before_m, after_m)
+    assert after_deg < 0.5 * before_deg, (before_deg, after_deg)
+
+
+def test_the_paper_mode_rendered_losses_also_move_the_pose_towards_the_truth(field_and_views):
+    field, views = field_and_views
+    view = views[6]
+    guess = view.T_wc @ offset([0.03, -0.02, 0.0], 0.0)
+    settings = TrackingSettings(mode="render", iterations=20, patches=4, lr_translation=0.005, lr_rotation=0.002)
+    result = track_view(field, view, guess, settings, LossWeights(), SAMPLING, torch.Generator().manual_seed(2))
+    assert pose_change(result.T_wc, view.T_wc)[0] < 0.8 * pose_change(guess, view.T_wc)[0]
+
+
+def test_a_guess_far_off_fails_and_keeps_the_guess(field_and_views):
+    field, views = field_and_views
+    view = views[5]
+    guess = view.T_wc @ offset([0.6, 0.4, -0.3], 40.0)
+    settings = TrackingSettings(iterations=10, pixels=500, max_translation=0.02, max_rotation_deg=1.0,
+                                lr_translation=0.05, lr_rotation=0.05)
+    result = track_view(field, view, guess, settings, LossWeights(), SAMPLING, torch.Generator().manual_seed(3))
+    assert result.failed and result.reason
+    assert torch.equal(result.T_wc, guess.to(torch.float32))
+
+
+def test_the_frozen_field_is_left_unchanged(field_and_views):
+    field, views = field_and_views
+    before = {k: v.clone() for k, v in field.state_dict().items()}
+    track_view(field, views[2], views[2].T_wc @ offset([0.01, 0.0, 0.0], 0.5), TrackingSettings(iterations=3),
+               LossWeights(), SAMPLING, torch.Generator().manual_seed(4))
+    assert all(torch.equal(before[k], v) for k, v in field.state_dict().items())
+    assert all(p.requires_grad for p in field.parameters())
+
+
+def test_pose_algebra():
+    T = offset([0.5, -1.0, 2.0], 30.0)
+    step = offset([0.02, 0.01, -0.03], 3.0)
+    # a constant motion is predicted exactly
+    assert torch.allclose(constant_velocity(T, T @ step), T @ step @ step, atol=1e-6)
+    assert torch.equal(constant_velocity(None, T), T)
+    # rho moves the camera along its own axes; phi turns it about its own axes
+    moved = se3_update(T, torch.tensor([0.1, 0.0, 0.0]), torch.zeros(3))
+    assert torch.allclose(moved[:3, 3], T[:3, 3] + 0.1 * T[:3, 0], atol=1e-6)
+    turned = se3_update(T, torch.zeros(3), torch.tensor([0.0, math.radians(10.0), 0.0]))
+    assert torch.allclose(invert(T) @ turned, offset([0, 0, 0], 10.0), atol=1e-6)
+    metres, degrees = pose_change(T, T @ offset([0.03, 0.04, 0.0], 5.0))
+    assert metres == pytest.approx(0.05, abs=1e-6) and degrees == pytest.approx(5.0, abs=1e-4)
+
+
+def test_keyframe_windows():
+    frames = list(range(10))
+    generator = torch.Generator().manual_seed(0)
+    assert select_window(frames, 4, "recent", generator) == [6, 7, 8, 9]
+    drawn = select_window(frames, 4, "random", generator)
+    assert len(drawn) == 4 and len(set(drawn)) == 4 and drawn == sorted(drawn)
+    assert select_window(frames[:2], 4, "random", generator) == [0, 1]
+    assert select_window(frames, 0, "recent", generator) == []
+    with pytest.raises(ValueError, match="recent, random"):
+        select_window(frames, 2, "nearest", generator)
