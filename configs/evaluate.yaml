@@ -1,9 +1,9 @@
 # python evaluate.py task=<task> data=<dataset> output_dir=DIR [key=value ...]
 defaults:
   - data: synthetic
-  - poses: gt          # gt | file (poses.path=...) | orb
+  - poses: gt          # gt | file (poses.path=...) | orb | semslam (task=semslam: tracked against the field)
   - crf: default       # dense CRF refinement: crf.backend=fast|pydensecrf crf.iterations=0..5
-  - labels: gt         # task=maps label source: gt | gt_noisy | files (labels.path=...) | segmenter (ckpt_path=...)
+  - labels: gt         # label source: gt | gt_noisy | files (labels.path=...) | segmenter (ckpt_path=...) | none
   - map: default       # task=maps map builders: map.methods, map.resolutions, r / c / s
   - mapper: default    # the Sem-SLAM field (neural mapper): sizes, samples, loss weights (mapper/weights=...)
   - task: inspect
