@@ -29,7 +29,11 @@ class TrackingSettings:
     colour, depth and semantic terms at `pixels` observed surface points (the pixel's depth back-projected: its
     signed distance should be 0, its colour and class the pixel's), one field query per pixel instead of one per
     sample. The frame fails when the loss rises above `max_loss_ratio` times its value at the guess, or when the
-    pose moves more than `max_translation` metres or `max_rotation_deg` degrees from the guess. """
+    pose moves more than `max_translation` metres or `max_rotation_deg` degrees from the guess (the online loop
+    also fails a frame whose loss exceeds `max_loss_growth` times the median of its recent good frames). The loss
+    weights are the mapping's times `rgb_scale`, `sem_scale` and `depth_scale`: the CPU-sized field's colour and
+    class boundaries are blurred by a centimetre or two, and at mapping weights they pull the pose off the truth.
+    The defaults here are SNI-SLAM's where it gives one; configs/mapper/default.yaml holds ours for the CPU."""
 
     mode: str = "surface"
     iterations: int = 8
