@@ -15,7 +15,8 @@ from semmap.neural.batch import FieldView, sample_patches
 from semmap.neural.field import SemanticField
 from semmap.neural.losses import LossWeights
 from semmap.neural.optimise import Sampling, make_optimizer, step_losses
-from semmap.neural.tracking import TrackingSettings, TrackResult, constant_velocity, track_view
+from semmap.geometry.se3 import invert
+from semmap.neural.tracking import TrackingSettings, TrackResult, track_view
 
 SELECTIONS = ("recent", "random")
 
@@ -107,8 +108,7 @@ class OnlineSLAM:
         last = self.records[-1].T_wc
         if len(good) < 2:
             return last.clone()
-        return constant_velocity(good[0].T_wc, good[1].T_wc) if good[1] is self.records[-1] else \
-            last @ (torch.linalg.inv(good[0].T_wc) @ good[1].T_wc)
+        return last @ (invert(good[0].T_wc) @ good[1].T_wc)
 
     def step(self, view: FieldView, T_given: Tensor | None = None, heldout: bool = False) -> FrameRecord:
         """Track (or take T_given), then map when it is time; view.T_wc is not read."""

@@ -25,7 +25,7 @@ from semmap.lit.semslam import FieldViews, SemSLAMModule
 from semmap.neural.batch import FieldView
 from semmap.neural.bounds import bounds_from_views, check_bounds
 from semmap.neural.checkpoint import load_field
-from semmap.neural.evaluate import resized_view, score_views
+from semmap.neural.evaluate import score_views
 from semmap.neural.losses import LossWeights
 from semmap.neural.mesh import extract_mesh, write_mesh_ply
 from semmap.neural.optimise import Sampling
@@ -37,17 +37,13 @@ log = logging.getLogger(__name__)
 
 def labelled_views(frames, track, label_source, size: tuple[int, int], progress: bool) -> list[FieldView]:
     """FieldViews of the frames with a pose, labelled at the frame's size and then resized to size (H, W)."""
+    from semmap.tasks.semslam_online import frame_view
+
     views = []
     for i in tqdm(track.valid_indices(), desc="labelling frames", unit="frame", disable=not progress):
-        frame = frames[i]
-        if not bool((frame.depth > 0).any()):
-            raise SemmapError(f"frame {frame.scene}/{frame.frame_id} has no depth: the Sem-SLAM field needs RGB-D")
-        pred = label_source(frame)
-        if pred.probs.shape[0] != NUM_CLASSES:
-            raise ConfigError(f"the label source gives {pred.probs.shape[0]} classes; the data has {NUM_CLASSES}")
-        view = FieldView(frame.rgb, frame.depth[0], pred.probs, pred.labelled, frame.intrinsics.K.to(torch.float32),
-                         track.T_wc[i].to(torch.float32), pred.features, frame.label, f"{frame.scene}/{frame.frame_id}")
-        views.append(resized_view(view, *size))
+        view = frame_view(frames[i], label_source, size)
+        view.T_wc = track.T_wc[i].to(torch.float32)
+        views.append(view)
     if not views:
         raise SemmapError("no frame of the scene has a pose: nothing to fit")
     return views
