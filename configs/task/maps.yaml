@@ -3,7 +3,7 @@
 #     map.methods=[single_view,multi_view,bayes,max] map.resolutions=[0.02,0.04,0.08] output_dir=DIR
 # Writes DIR/report.json (methods: single_view, multi_view, bayes_<res>, max_<res>), report.md, report.html,
 # figures, and the maps under DIR/maps/ (<method>.ply, bayes_<res>.bt, bayes_<res>.npz, ...).
-ckpt_path: null       # labels=segmenter
+ckpt_path: ${oc.select:map.tuned.ckpt_path,null}  # labels=segmenter (map=tuned: the tuner's choice)
 task:
   name: maps
   run:

@@ -110,6 +110,7 @@ class SegmenterLabels:
 
     features: also return the network's penultimate-layer features (F,H,W) float32 at the same grid
     (semmap.models.inference.predict_logits_and_features), which the neural mapper reads; else None.
+    last_ms: {'net', 'crf'} milliseconds of the last call's network and CRF (0 without one).
     """
 
     name = "segmenter"
@@ -122,6 +123,7 @@ class SegmenterLabels:
         self.iterations = int(iterations)
         self.features = bool(features)
         self.net, self.meta = None, {}
+        self.last_ms = {"net": 0.0, "crf": 0.0}
         if threads:
             torch.set_num_threads(int(threads))
         if ckpt_path:
@@ -147,9 +149,13 @@ class SegmenterLabels:
         self.check()
         result = segment_frame(self.net, frame, max_depth=self.max_depth, device=self.device, features=self.features)
         probs = result.probs
+        crf_ms = 0.0
         if self.refine is not None:
+            start = time.perf_counter()
             rgb = (frame.rgb.permute(1, 2, 0).clamp(0, 1) * 255 + 0.5).to(torch.uint8).numpy()
             probs = torch.as_tensor(self.refine(probs, rgb), dtype=torch.float32)
+            crf_ms = 1000 * (time.perf_counter() - start)
+        self.last_ms = {"net": result.ms, "crf": crf_ms}
         return LabelPrediction(probs, torch.ones(frame.height, frame.width, dtype=torch.bool), result.features)
 
 
