@@ -8,7 +8,7 @@ import torch
 
 from semmap.evaluation.trajectory import (TrajectoryEvaluationError, associate, compare_trajectories,
                                           evaluate_trajectory)
-from semmap.formats.trajectory import read_tum, write_tum
+from semmap.formats.trajectory import read_trajectory, read_tum, write_tum
 from semmap.geometry.se3 import make_transform, quat_to_matrix
 from semmap.types import Trajectory
 
@@ -144,6 +144,8 @@ def test_task_trajectory_command_prints_the_evo_figure(tmp_path):
                            f"est={folder / 'fr2_desk_ORB.txt'}", f"ref={folder / 'fr2_desk_groundtruth.txt'}",
                            "align=se3", f"output_dir={out}"], capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 0, proc.stderr
+    result = [line for line in proc.stdout.splitlines() if not line.startswith("[")]  # not the log's lines
+    assert result[0].startswith("alignment: se3")
     assert "rmse 0.008119" in proc.stdout
     report = json.loads((out / "report.json").read_text())
     for key in ("ate_rmse", "ate_mean", "ate_median", "ate_max", "rpe_trans_rmse", "rpe_rot_rmse_deg",
@@ -151,6 +153,11 @@ def test_task_trajectory_command_prints_the_evo_figure(tmp_path):
         assert key in report
     assert report["matched"] == 2174 and report["unmatched"] == 2893 - 2174
     assert (out / "trajectory.png").stat().st_size > 10_000
+    # the aligned estimate, read back: every estimate pose, and the matched ones give the same ATE with no alignment
+    aligned = read_trajectory(out / report["aligned_estimate"])
+    assert len(aligned) == 2893
+    again = compare_trajectories(aligned, read_trajectory(folder / "fr2_desk_groundtruth.txt"), "none")
+    assert again.report["ate_rmse"] == pytest.approx(report["ate_rmse"], abs=1e-6)
 
 
 def test_task_trajectory_bad_file_is_one_line_error(tmp_path):
