@@ -13,7 +13,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from semmap.tasks.search import register_resolvers
 
-from conftest import REPO, SHARED_DATA, SYNTHETIC_OVERRIDE, shared_path
+from conftest import REPO, SHARED_DATA, SYNTHETIC_OVERRIDE
 
 CONFIGS = REPO / "configs"
 PRIMARY = [p.stem for p in sorted(CONFIGS.glob("*.yaml"))]
@@ -74,12 +74,22 @@ def test_every_option_belongs_to_a_primary_config():
         assert top in used, f"configs/{group}/{option}.yaml: group '{top}' is in no primary config's defaults"
 
 
+def reads_data_files(path: str, node) -> bool:
+    """Whether building this node reads the dataset's files (the data itself, or a data module around it)."""
+    return path in ("data.dataset", "datamodule") or "dataset" in node
+
+
 @pytest.mark.parametrize("group, option", all_options())
-def test_compose_and_instantiate(group, option, scannet_root, tum_root):
-    shared_path()  # the data roots below point into ../shared/data
+def test_compose_and_instantiate(group, option, request):
+    """Every option composes everywhere; without ../shared/data only the nodes that read its files are not built."""
+    have_shared = SHARED_DATA.exists()
+    if have_shared:
+        roots = data_roots(request.getfixturevalue("scannet_root"), request.getfixturevalue("tum_root"))
+    else:  # composing reads no data: any root will do, and what would read it is not built
+        roots = {k: (None if v is None else str(SHARED_DATA / "absent" / k))
+                 for k, v in data_roots(SHARED_DATA, SHARED_DATA).items()}
     primary = next(p for p in PRIMARY if group.split("/")[0] in defaults_groups(p))
     overrides = [f"{group}={option}"]
-    roots = data_roots(scannet_root, tum_root)
     data_option = option if group == "data" else "synthetic"
     if group != "data":
         overrides.append(f"data={data_option}")
@@ -88,11 +98,16 @@ def test_compose_and_instantiate(group, option, scannet_root, tum_root):
     else:
         overrides.append(SYNTHETIC_OVERRIDE)
     cfg = compose_with(primary, overrides)
-    built = 0
+    assert OmegaConf.to_container(cfg, resolve=False)
+    skip_data = not have_shared and roots[data_option] is not None
+    built = skipped = 0
     for path, node in buildable_nodes(cfg):
         if node.get("accelerator") in ("gpu", "cuda") and not torch.cuda.is_available():
             continue  # composes (above); building a GPU trainer needs a GPU
+        if skip_data and reads_data_files(path, node):
+            skipped += 1
+            continue
         obj = instantiate(node)
         assert obj is not None, path
         built += 1
-    assert built > 0 or group not in ("data", "task"), f"{group}={option} builds nothing"
+    assert built + skipped > 0 or group not in ("data", "task"), f"{group}={option} builds nothing"

@@ -32,8 +32,9 @@ tune:
   max_skip: 5           # s in 1..max_skip among the candidates
   keyframe_ms: 1040     # the keyframe interval (ms; the paper's ScanNet figure), or auto: poses=orb's on these scenes
   objective: overall    # overall | per_class: the accuracy on the front's axis
-  accuracy_model: auto  # mean (the paper's: per (w, I)) | additive (+ linear in r and c) | auto (lower leave-one-out error)
-  choose: accuracy      # the setting written by write_config: accuracy (the most accurate on the front) | density
+  accuracy_model: auto  # mean (the paper's: per (w, I)) | additive (+ linear in r and c) | auto (additive if F-test p < 0.05)
+  choose: accuracy_se   # the setting write_config writes: accuracy_se (the densest front setting within one standard
+                        # error of the most accurate) | accuracy (the most accurate) | density (the densest)
   min_density: 0.0      # ... among front settings at least this dense (r^2 c^2 / s)
   validate: 3           # front settings run through the real pipeline (whole scene) beside their predictions
   validation_scene: null  # the scene they run on; null = the first tuning scene

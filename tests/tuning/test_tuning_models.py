@@ -219,3 +219,45 @@ def test_sampling_space_and_shards():
     assert sorted(sum(parts, [])) == list(range(10))
     with pytest.raises(ConfigError, match="outside the tuning space"):
         check_setting(Setting(1.0, 0.5, 0.5, 1, 0))
+
+
+def test_auto_accuracy_model_adds_r_and_c_only_when_they_matter():
+    from semmap.tuning.accuracy import choose_accuracy_model
+
+    widths = [0.5, 1.0]
+    rng = np.random.default_rng(3)
+
+    def samples(slope):
+        out = []
+        for k in range(96):
+            s = accuracy_setting(k, widths, 1)
+            acc = 0.5 + 0.1 * s.w + 0.01 * s.I + slope * (s.c - 0.75) + rng.normal(0, 0.03)
+            out.append(AccuracySample(k, s, acc, acc - 0.2))
+        return out
+
+    model, info = choose_accuracy_model(samples(0.4), widths, "auto", "overall")
+    assert info["kind"] == "additive" and info["f_test"]["overall"]["p"] < 1e-6
+    assert info["slopes"]["overall"]["c"] == pytest.approx(0.4, abs=0.05)
+    assert model.predict(Setting(1.0, 0.75, 1.0, 1, 2)) - model.predict(Setting(1.0, 0.75, 0.5, 1, 2)) == \
+        pytest.approx(0.2, abs=0.03)
+    assert info["loo_rmse"]["additive"]["overall"] < info["loo_rmse"]["mean"]["overall"]
+    model, info = choose_accuracy_model(samples(0.0), widths, "auto", "overall")
+    assert info["kind"] == "mean" and info["f_test"]["overall"]["p"] > 0.05
+    assert model.predict(Setting(1.0, 0.75, 1.0, 1, 2)) == model.predict(Setting(1.0, 0.75, 0.5, 1, 2))
+    with pytest.raises(ValueError, match="additive accuracy model needs more samples"):
+        choose_accuracy_model(samples(0.0)[:13], widths, "additive", "overall")
+
+
+def test_the_chosen_setting_follows_the_one_standard_error_rule():
+    from semmap.tasks.tune import choose
+
+    def row(acc, dens, se=0.02, front=True):
+        return {"pred_overall_acc": acc, "pred_overall_se": se, "pred_class_acc": acc, "pred_class_se": se,
+                "density": dens, "on_front": front}
+
+    rows = [row(0.80, 0.1), row(0.79, 0.4), row(0.785, 0.6), row(0.70, 0.9), row(0.95, 1.0, front=False)]
+    assert choose(rows, "overall", "accuracy", 0.0) is rows[0]
+    assert choose(rows, "overall", "accuracy_se", 0.0) is rows[2]  # within 0.02 of 0.80, densest
+    assert choose(rows, "overall", "density", 0.0) is rows[3]
+    assert choose(rows, "overall", "accuracy", 0.5) is rows[2]
+    assert choose(rows, "overall", "accuracy_se", 0.95) is None

@@ -215,7 +215,7 @@ RULES: dict[str, Rule] = {
     "tune.density_samples": count, "tune.density_max_skip": count, "tune.candidates": count, "tune.max_skip": count,
     "tune.keyframe_ms": one_of(positive, choice("auto"), note="milliseconds, or auto (poses=orb's keyframe rate)"),
     "tune.objective": choice("overall", "per_class"),
-    "tune.accuracy_model": choice("mean", "additive", "auto"), "tune.choose": choice("accuracy", "density"),
+    "tune.accuracy_model": choice("mean", "additive", "auto"), "tune.choose": choice("accuracy_se", "accuracy", "density"),
     "tune.min_density": number(0, 1, note="r^2 c^2 / s"), "tune.validate": integer(0),
     "tune.validation_scene": text(null=True), "tune.eval_frames": maybe_count,
     "tune.write_config": path(null=True),

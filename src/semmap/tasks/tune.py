@@ -198,14 +198,20 @@ def predictions(settings: list[Setting], acc_model, timing_model, points_per_uni
 
 
 def choose(rows: list[dict], objective: str, how: str, min_density: float) -> dict | None:
-    """The front setting to use: the most accurate (then densest) at least min_density dense, or the densest."""
+    """The front setting to use, among those at least min_density dense: `accuracy_se` the densest whose predicted
+    accuracy is within one standard error of the most accurate (the one-standard-error rule: denser maps for a
+    difference the samples cannot tell), `accuracy` the most accurate, `density` the densest."""
     key = "pred_overall_acc" if objective == "overall" else "pred_class_acc"
+    se = "pred_overall_se" if objective == "overall" else "pred_class_se"
     front = [r for r in rows if r["on_front"] and r["density"] >= min_density]
     if not front:
         return None
     if how == "density":
         return max(front, key=lambda r: (r["density"], r[key]))
-    return max(front, key=lambda r: (r[key], r["density"]))
+    best = max(front, key=lambda r: (r[key], r["density"]))
+    if how == "accuracy" or not math.isfinite(best[se]):
+        return best
+    return max((r for r in front if r[key] >= best[key] - best[se]), key=lambda r: (r["density"], r[key]))
 
 
 def no_feasible_message(rows: list[dict], keyframe_ms: float) -> str:
@@ -218,7 +224,7 @@ def no_feasible_message(rows: list[dict], keyframe_ms: float) -> str:
 
 
 def validate(rows: list[dict], count: int, run: SceneRun, sources, timing_report: dict, eval_frames,
-             objective: str, progress: bool) -> list[dict]:
+             progress: bool) -> list[dict]:
     """Up to `count` front settings (spread from most accurate to densest) through the real pipeline."""
     front = sorted((r for r in rows if r["on_front"]), key=lambda r: r["density"])
     out = []
@@ -350,7 +356,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     feasible = sum(r["feasible"] for r in rows)
     start = time.perf_counter()
     validation = [] if not feasible else validate(rows, int(t.validate), run_, sources, timing_report,
-                                                  t.eval_frames, str(t.objective), progress)
+                                                  t.eval_frames, progress)
     seconds["validation"] = time.perf_counter() - start
     chosen = choose(rows, str(t.objective), str(t.choose), float(t.min_density)) if feasible else None
     write_json_atomic(output_dir / "pareto.json", rows)

@@ -4,7 +4,8 @@ information, scikit-learn's nearest-neighbour estimator).
 
 The paper found r and c uninformative given (w, I) on ScanNet and used the per-cell mean (`mean`). Where they do
 tell (smaller inputs, crops that keep the harder centre of a room), `additive` adds one shared linear term in r and
-one in c to the cell means. `auto` keeps the model with the lower leave-one-out error on the samples."""
+one in c to the cell means. `auto` takes the additive model only when those terms explain significantly more
+(the F-test of the nested models at p < 0.05)."""
 
 from __future__ import annotations
 
@@ -159,20 +160,52 @@ def loo_rmse(samples: list[AccuracySample], kind: str, target: str) -> float:
     return float(np.sqrt(np.mean((e[ok] / (1 - h[ok])) ** 2))) if ok.any() else math.nan
 
 
+def residual_sum(samples: list[AccuracySample], kind: str, target: str) -> tuple[float, int]:
+    """(residual sum of squares, parameters) of a model's least-squares fit to the samples."""
+    keys = sorted({(s.setting.w, s.setting.I) for s in samples})
+    r0 = float(np.mean([s.setting.r for s in samples]))
+    c0 = float(np.mean([s.setting.c for s in samples]))
+    X = design(samples, keys, kind, r0, c0)
+    y = np.array([getattr(s, TARGETS[target]) for s in samples])
+    beta = np.linalg.lstsq(X, y, rcond=None)[0]
+    return float(((y - X @ beta) ** 2).sum()), X.shape[1]
+
+
+def f_test(samples: list[AccuracySample], target: str) -> dict:
+    """Does adding r and c to the cell means explain significantly more (the F-test of the nested linear models)?"""
+    from scipy.stats import f as f_distribution
+
+    if not samples:
+        return {"F": math.nan, "p": math.nan}
+    rss_mean, p_mean = residual_sum(samples, "mean", target)
+    rss_add, p_add = residual_sum(samples, "additive", target)
+    dof = len(samples) - p_add
+    if dof <= 0 or rss_add <= 0:
+        return {"F": math.nan, "p": math.nan}
+    F = ((rss_mean - rss_add) / (p_add - p_mean)) / (rss_add / dof)
+    return {"F": float(F), "p": float(f_distribution.sf(F, p_add - p_mean, dof))}
+
+
+SIGNIFICANCE = 0.05  # auto keeps the paper's per-cell means unless r and c add significantly more (F-test)
+
+
 def choose_accuracy_model(samples: list[AccuracySample], widths, kind: str, objective: str):
-    """(the model used for predictions, what was compared): `mean` (the paper's), `additive`, or `auto` (the one
-    with the lower leave-one-out error on the objective; `mean` when the additive model cannot be fitted)."""
+    """(the model used for predictions, what was compared): `mean` (the paper's), `additive`, or `auto`: additive
+    when r and c explain significantly more of the objective's variance within the cells (F-test at p < 0.05),
+    else the paper's means. Leave-one-out errors of both are reported beside."""
     mean = fit_accuracy(samples, widths)
     additive = fit_additive(samples)
     loo = {k: {t: loo_rmse(samples, k, t) for t in TARGETS} for k in KINDS}
+    tests = {t: f_test(samples, t) for t in TARGETS}
     if kind == "auto":
-        a, m = loo["additive"][objective], loo["mean"][objective]
-        kind = "additive" if additive is not None and math.isfinite(a) and (not math.isfinite(m) or a < m) else "mean"
+        p = tests[objective]["p"]
+        kind = "additive" if additive is not None and math.isfinite(p) and p < SIGNIFICANCE else "mean"
     if kind == "additive" and additive is None:
         raise ValueError(f"the additive accuracy model needs more samples than its {len(cells(widths)) + 2} "
                          "parameters: raise tune.accuracy_samples or use tune.accuracy_model=mean")
     model = additive if kind == "additive" else mean
-    info = {"kind": kind, "loo_rmse": loo, "slopes": additive.slopes() if additive is not None else None}
+    info = {"kind": kind, "loo_rmse": loo, "f_test": tests, "significance": SIGNIFICANCE,
+            "slopes": additive.slopes() if additive is not None else None}
     return model, info
 
 

@@ -31,6 +31,11 @@ def accuracy_fit_text(fit: dict) -> str:
     text = (f"Predictions use the `{fit['kind']}` model. Leave-one-out RMSE of the sample accuracies (points, "
             f"overall / per-class): mean per (w, I) {pct(loo['mean']['overall'])} / {pct(loo['mean']['per_class'])}, "
             f"with linear terms in r and c {pct(loo['additive']['overall'])} / {pct(loo['additive']['per_class'])}.")
+    ft = fit.get("f_test", {})
+    if ft:
+        text += (" F-test of the linear terms (overall / per-class): p = "
+                 f"{num(ft['overall']['p'], 3)} / {num(ft['per_class']['p'], 3)}; `auto` adds them below p = "
+                 f"{fit['significance']:g}.")
     if fit.get("slopes"):
         sl = fit["slopes"]
         text += (f" Their slopes (points per unit): overall r {pct(sl['overall']['r'])}, c {pct(sl['overall']['c'])}; "
