@@ -16,8 +16,8 @@ occupancy:
   _target_: semmap.mapping.occupancy.OccupancyModel
   prob_hit: 0.7
   prob_miss: 0.4
-  clamp_min: 0.12
-  clamp_max: 0.97
+  clamp_min: 0.1192
+  clamp_max: 0.971
   occupancy_threshold: 0.5
 # Free-space ray casting: every ray whole, exactly as OctoMap's insertPointCloud (coherence: null), or
 # skipping the stretches of rays that neighbouring rays of the frame cross (CoherentRays; benchmarks/
@@ -48,7 +48,7 @@ builders:
     occupancy: ${map.occupancy}
     max_range: ${map.max_range}
     coherence: ${map.coherence}
-    write_octomap: true      # export writes the occupancy as OctoMap .bt too
+    write_octomap: true      # export writes OctoMap .bt (occupancy) and .ot (ColorOcTree, class colours) too
     device: ${device}
   max:
     _target_: semmap.mapping.voxel_map.VoxelMap

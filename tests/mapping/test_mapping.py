@@ -32,13 +32,10 @@ from semmap.utils.probabilities import ProbabilityError, check_probabilities, kl
 
 
 # -- occupancy -----------------------------------------------------------------------------------------------------
-def test_occupancy_model_matches_octomap_parameters():
-    tree = pyoctomap.OcTree(0.1)
-    tree.setProbHit(0.7)
-    tree.setProbMiss(0.4)
-    tree.setClampingThresMin(0.12)
-    tree.setClampingThresMax(0.97)
+def test_occupancy_model_defaults_are_octomaps_own():
+    tree = pyoctomap.OcTree(0.1)  # OctoMap's defaults, nothing set
     m = OccupancyModel()
+    assert m.occupancy_threshold == pytest.approx(tree.getOccupancyThres(), abs=1e-7)
     assert m.hit == pytest.approx(tree.getProbHitLog(), abs=1e-7)
     assert m.miss == pytest.approx(tree.getProbMissLog(), abs=1e-7)
     assert m.lo == pytest.approx(tree.getClampingThresMinLog(), abs=1e-7)
@@ -46,10 +43,10 @@ def test_occupancy_model_matches_octomap_parameters():
     values = torch.zeros(1)
     for _ in range(10):
         values = m.update(values, hit=True)
-    assert float(values) == pytest.approx(logodds(0.97), abs=1e-6)  # clamped
+    assert float(values) == pytest.approx(logodds(0.971), abs=1e-6)  # clamped
     for _ in range(3):
         values = m.update(values, hit=False)
-    assert float(values) == pytest.approx(logodds(0.97) + 3 * logodds(0.4), abs=1e-5)
+    assert float(values) == pytest.approx(logodds(0.971) + 3 * logodds(0.4), abs=1e-5)
     assert bool(m.occupied(values)) and not bool(m.occupied(torch.tensor([-0.01])))
     with pytest.raises(ConfigError):
         OccupancyModel(prob_hit=0.4)

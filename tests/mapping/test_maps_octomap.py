@@ -1,5 +1,5 @@
 """The voxel map against OctoMap (pyoctomap) on real 7-Scenes depth frames: occupancy, log-odds, pruned octree,
-the .bt file round trip."""
+the .bt and .ot file round trips."""
 
 from __future__ import annotations
 
@@ -22,12 +22,8 @@ FRAMES = (0, 12, 24)
 
 
 def octomap_tree(resolution: float):
-    tree = pyoctomap.OcTree(resolution)
-    tree.setProbHit(0.7)
-    tree.setProbMiss(0.4)
-    tree.setClampingThresMin(0.12)
-    tree.setClampingThresMax(0.97)
-    return tree
+    """A default OcTree: our default sensor model is OctoMap's own, so nothing is set."""
+    return pyoctomap.OcTree(resolution)
 
 
 def scans(dataset):
@@ -129,3 +125,38 @@ def test_keys_of_real_points_match_octomap(seven_scenes):
     theirs = [tuple(tree.coordToKey(p.double().numpy())) for p in sample]
     assert [tuple(k) for k in ours.tolist()] == [(k[0], k[1], k[2]) for k in theirs]
     assert unpack_keys((ours[:, 0] << 32) | (ours[:, 1] << 16) | ours[:, 2]).tolist() == ours.tolist()
+
+
+def test_ot_file_holds_the_semantic_map_in_class_colours(seven_scenes, tmp_path):
+    from semmap.classes import PALETTE
+    from semmap.errors import DataError
+    from semmap.mapping.export import read_ot, write_ot
+
+    f, valid, points = next(scans(seven_scenes))
+    height = points[:, 1].contiguous()  # a real scan labelled by height bands: classes 1 (low) .. 5 (high), a few left unlabelled
+    band = torch.bucketize(height, torch.quantile(height, torch.tensor([0.2, 0.4, 0.6, 0.8])))
+    probs = torch.nn.functional.one_hot(band + 1, 21).float() * 0.9 + 0.1 / 21
+    vm = VoxelMap(RES, BayesFusion())
+    vm.insert_scan(f.T_wc[:3, 3], points, probs, labelled=torch.arange(len(points)) % 7 != 0)
+    path = write_ot(tmp_path / "map.ot", vm)
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+    back = read_ot(path)
+    assert back.getResolution() == pytest.approx(RES)
+    assert back.getClampingThresMin() == pytest.approx(vm.occupancy.clamp_min, abs=1e-6)
+    centres, values = vm.centres().numpy(), vm.logodds.numpy()
+    nodes = [back.search(c) for c in centres]
+    assert all(n is not None for n in nodes)
+    assert np.allclose([n.getLogOdds() for n in nodes], values, atol=1e-6)  # every known voxel at its log-odds
+    e = vm.elements()
+    assert len(e.labels) > 1000 and set(e.labels.tolist()) == {1, 2, 3, 4, 5}
+    colours = np.array([back.search(c).getColor() for c in e.positions.numpy()])
+    assert (colours == PALETTE[e.labels.numpy()]).all()  # each occupied labelled voxel in its class colour
+    bad = tmp_path / "bad.ot"
+    bad.write_bytes(b"# Octomap OcTree file\nnot a tree")
+    with pytest.raises(DataError, match="bad.ot"):
+        read_ot(bad)
+    (tmp_path / "binary.ot").write_bytes(b"x")
+    with pytest.raises(DataError, match="binary.ot: not an OctoMap .ot file"):
+        read_ot(tmp_path / "binary.ot")
+    with pytest.raises(DataError, match="not found"):
+        read_ot(tmp_path / "absent.ot")

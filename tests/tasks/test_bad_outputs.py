@@ -191,10 +191,11 @@ def test_a_maps_run_killed_while_it_writes_leaves_nothing_a_rerun_keeps(tmp_path
     result = run_main("evaluate.py", [*MAPS, "map.methods=[bayes]", f"output_dir={out}"])
     assert result.code == 0, result.stderr[-2000:]
     report = json.loads((out / "report.json").read_text())
-    assert files_under(out / "maps") == {"bayes_0.08.npz", "bayes_0.08.ply", "bayes_0.08.bt"}
-    assert report["map_files"] == ["maps/bayes_0.08.bt", "maps/bayes_0.08.npz", "maps/bayes_0.08.ply"]
+    assert files_under(out / "maps") == {"bayes_0.08.npz", "bayes_0.08.ply", "bayes_0.08.bt", "bayes_0.08.ot"}
+    assert report["map_files"] == ["maps/bayes_0.08.bt", "maps/bayes_0.08.npz", "maps/bayes_0.08.ot",
+                                   "maps/bayes_0.08.ply"]
     assert report["per_scene"][SCENE]["methods"]["bayes_0.08"]["files"] == [
-        "bayes_0.08.npz", "bayes_0.08.ply", "bayes_0.08.bt"]
+        "bayes_0.08.npz", "bayes_0.08.ply", "bayes_0.08.bt", "bayes_0.08.ot"]
     assert not [p for p in out.iterdir() if p.name.startswith(".maps")]  # the dead run's staging is gone
     assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]
 

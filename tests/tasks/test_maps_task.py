@@ -128,7 +128,7 @@ def test_cli_report_with_orb_poses_and_multi_view(tmp_path):
     assert report["parameters"] == {"w": None, "r": 1.0, "c": 1.0, "s": 2, "I": None}
     names = {p.name for p in (out / "maps").iterdir()}
     assert names == {"single_view.ply", "multi_view.ply", "bayes_0.04.ply", "bayes_0.04.npz", "bayes_0.04.bt",
-                     "bayes_0.08.ply", "bayes_0.08.npz", "bayes_0.08.bt", "max_0.04.ply", "max_0.04.npz",
+                     "bayes_0.04.ot", "bayes_0.08.ply", "bayes_0.08.npz", "bayes_0.08.bt", "bayes_0.08.ot", "max_0.04.ply", "max_0.04.npz",
                      "max_0.08.ply", "max_0.08.npz"}  # and no temporary files
     assert report["map_files"] == sorted(f"maps/{name}" for name in names)  # the report says which are the run's
     assert not [p for p in out.iterdir() if p.name.startswith(".maps")]  # no staging folder left

@@ -1,4 +1,5 @@
-"""Map files: coloured PLY (class colours and RGB), OctoMap .bt through pyoctomap, our semantic .npz.
+"""Map files: coloured PLY (class colours and RGB), OctoMap .bt and semantic ColorOcTree .ot through pyoctomap, our
+semantic .npz.
 
 Every file is written to a temporary name beside the target and renamed when complete.
 """
@@ -58,17 +59,21 @@ def read_ply(path: str | Path) -> dict[str, np.ndarray]:
     return {name: np.asarray(vertex[name]) for name in vertex.data.dtype.names}
 
 
-def to_octomap(vm: VoxelMap):
-    """A pyoctomap OcTree holding each voxel of the map at its log-odds (same resolution and sensor model)."""
-    import pyoctomap
-
-    tree = pyoctomap.OcTree(vm.resolution)
-    occ = vm.occupancy
+def with_sensor_model(tree, occ: OccupancyModel):
+    """The tree with the map's hit / miss probabilities, clamping and occupancy threshold."""
     tree.setProbHit(occ.prob_hit)
     tree.setProbMiss(occ.prob_miss)
     tree.setClampingThresMin(occ.clamp_min)
     tree.setClampingThresMax(occ.clamp_max)
     tree.setOccupancyThres(occ.occupancy_threshold)
+    return tree
+
+
+def to_octomap(vm: VoxelMap):
+    """A pyoctomap OcTree holding each voxel of the map at its log-odds (same resolution and sensor model)."""
+    import pyoctomap
+
+    tree = with_sensor_model(pyoctomap.OcTree(vm.resolution), vm.occupancy)
     centres = vm.centres().numpy()
     values = vm.logodds.numpy()
     for value in np.unique(values):  # one call per distinct log-odds value (few: hits and misses are quantised)
@@ -84,6 +89,46 @@ def write_bt(path: str | Path, vm: VoxelMap) -> Path:
         if not tree.writeBinary(str(tmp)):
             raise DataError(path, "pyoctomap could not write the .bt file")
     return Path(path)
+
+
+def to_color_octomap(vm: VoxelMap):
+    """A pyoctomap ColorOcTree of every known voxel at its log-odds, each occupied labelled voxel in its class colour
+    (octovis shows it as a semantic map); occupied voxels without a label keep OctoMap's default white."""
+    import pyoctomap
+
+    tree = with_sensor_model(pyoctomap.ColorOcTree(vm.resolution), vm.occupancy)
+    for centre, value in zip(vm.centres().numpy(), vm.logodds.tolist()):
+        tree.updateNode(centre, float(value), lazy_eval=True)
+    e = vm.elements()
+    for centre, rgb in zip(e.positions.numpy(), PALETTE[e.labels.numpy()].tolist()):
+        tree.setNodeColor(centre, *rgb)
+    tree.updateInnerOccupancy()
+    return tree
+
+
+def write_ot(path: str | Path, vm: VoxelMap) -> Path:
+    """The semantic map as an OctoMap ColorOcTree file (.ot, full log-odds and a class colour per occupied voxel)."""
+    tree = to_color_octomap(vm)
+    with atomic_path(path) as tmp:
+        if not tree.write(str(tmp)):
+            raise DataError(path, "pyoctomap could not write the .ot file")
+    return Path(path)
+
+
+def read_ot(path: str | Path):
+    """A pyoctomap ColorOcTree read from an .ot file (DataError when pyoctomap cannot read it)."""
+    import pyoctomap
+
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, ".ot file not found")
+    with open(path, "rb") as fh:
+        if not fh.readline().startswith(b"# Octomap OcTree file"):
+            raise DataError(path, "not an OctoMap .ot file (its first line is not '# Octomap OcTree file')")
+    tree = pyoctomap.ColorOcTree(0.1).read(str(path))
+    if tree is None or not isinstance(tree, pyoctomap.ColorOcTree):
+        raise DataError(path, "pyoctomap cannot read this as a ColorOcTree (.ot)")
+    return tree
 
 
 def octomap_leaves(tree) -> tuple[np.ndarray, np.ndarray]:

@@ -19,12 +19,12 @@ def logodds(p: float) -> float:
 
 @dataclass(frozen=True)
 class OccupancyModel:
-    """Sensor model of an occupancy map (OctoMap's defaults: hit 0.7, miss 0.4, clamp 0.12 / 0.97, threshold 0.5)."""
+    """Sensor model of an occupancy map (OctoMap's defaults: hit 0.7, miss 0.4, clamp 0.1192 / 0.971, threshold 0.5)."""
 
     prob_hit: float = 0.7
     prob_miss: float = 0.4
-    clamp_min: float = 0.12
-    clamp_max: float = 0.97
+    clamp_min: float = 0.1192
+    clamp_max: float = 0.971
     occupancy_threshold: float = 0.5
 
     def __post_init__(self):

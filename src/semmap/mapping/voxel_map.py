@@ -27,7 +27,7 @@ class VoxelMap:
     `integrate` takes an observation's scan (shared with the other maps of its resolution).
 
     coherence: None casts every ray whole (OctoMap's voxels exactly) or a CoherentRays; write_octomap: export
-    also writes the occupancy as an OctoMap .bt file.
+    also writes the occupancy as an OctoMap .bt file and the semantic map as a ColorOcTree .ot file.
     """
 
     def __init__(self, resolution: float, fusion: BayesFusion | MaxFusion, occupancy: OccupancyModel | None = None,
@@ -193,15 +193,16 @@ class VoxelMap:
                 "bytes_per_occupied_voxel": self.nbytes() / max(1, voxels)}
 
     def export(self, folder: Path, name: str) -> list[Path]:
-        """name.npz (our semantic map file), name.ply (voxel centres), and name.bt (OctoMap) if write_octomap."""
-        from semmap.mapping.export import save_npz, write_bt, write_ply
+        """name.npz (our semantic map file), name.ply (voxel centres), and if write_octomap name.bt (OctoMap's
+        occupancy) and name.ot (a ColorOcTree in class colours)."""
+        from semmap.mapping.export import save_npz, write_bt, write_ot, write_ply
 
         folder = Path(folder)
         e = self.elements()
         paths = [save_npz(folder / f"{name}.npz", self),
                  write_ply(folder / f"{name}.ply", e.positions, e.labels, e.colours, e.confidence)]
         if self.write_octomap:
-            paths.append(write_bt(folder / f"{name}.bt", self))
+            paths += [write_bt(folder / f"{name}.bt", self), write_ot(folder / f"{name}.ot", self)]
         return paths
 
     def semantic_probabilities(self, slots: Tensor) -> Tensor:
