@@ -265,6 +265,11 @@ def test_segmentation_task_reports_pre_and_post_crf(checkpoint, tmp_path):
     crf = FastDenseCRF(iterations=3, bilateral_srgb=5)
     cm = sum(confusion_matrix(labels(crf(f.probs.float() / f.probs.float().sum(0), f.rgb)), f.label) for f in frames)
     assert saved["post_crf"]["overall_acc"] == pytest.approx(metrics_from_confusion(cm)["overall_acc"], abs=2e-3)
+    confusion = json.loads((out / "confusion.json").read_text())  # counts before and after the CRF
+    for key, block in (("network", "pre_crf"), ("refined", "post_crf")):
+        m = metrics_from_confusion(torch.tensor(confusion[key]))
+        assert m["overall_acc"] == pytest.approx(saved[block]["overall_acc"]), key
+    assert torch.tensor(confusion["refined"]).sum() == torch.tensor(confusion["network"]).sum() == cm.sum()
     md = (out / "report.md").read_text()
     assert "| Pre-CRF |" in md and "| Post-CRF |" in md and "crf_examples.png" in md
     assert (out / "crf_examples.png").stat().st_size > 10_000 and report["crf_examples"] == "crf_examples.png"

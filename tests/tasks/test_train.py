@@ -124,6 +124,17 @@ def test_segmentation_and_export_tasks_on_the_trained_checkpoint(trained, tmp_pa
     assert saved["mean_class_acc"] == pytest.approx(trained["resumed"]["test"]["mean_class_acc"], abs=2e-3)
     assert (tmp_path / "seg" / "report.html").read_text().count("<tr>") > 5
     assert (tmp_path / "seg" / "examples.png").stat().st_size > 10000 and (tmp_path / "seg" / "report.md").is_file()
+    # the confusion matrix behind the figures: counts whose metrics are the report's
+    from semmap.evaluation.segmentation import summary_block
+
+    confusion = json.loads((tmp_path / "seg" / "confusion.json").read_text())
+    cm = torch.tensor(confusion["network"])
+    assert cm.shape == (21, 21) and confusion["classes"][1:3] == ["wall", "floor"] and "refined" not in confusion
+    assert int(cm[0].sum()) == 0 and int(cm.sum()) > 12 * 1000  # unlabelled truth is not counted
+    block = summary_block(cm)
+    assert block["overall_acc"] == pytest.approx(saved["overall_acc"]) and block["miou"] == pytest.approx(saved["miou"])
+    assert saved["confusion"] == "confusion.json" and (tmp_path / "seg" / saved["confusion_figure"]).stat().st_size > 5000
+    assert "confusion.png" in (tmp_path / "seg" / "report.md").read_text()
     assert report["params"] == sum(p.numel() for p in mobilenet_rgbd(width_mult=0.25).parameters())
 
     frames_root = str(seven_scenes.root)

@@ -58,3 +58,30 @@ def contact_sheet(frames: list[RGBDFrame], path: str | Path, max_depth: float | 
     class_legend(fig, sorted(present))
     fig.tight_layout(rect=(0, 0.05 if has_labels else 0, 1, 1))
     return save_figure(fig, path)
+
+
+def confusion_figure(cm: np.ndarray, path: str | Path, names=CLASS_NAMES, title: str = "") -> Path:
+    """Row-normalised confusion matrix (rows: true class, columns: predicted) over the classes that occur in either;
+    each row reads as where that class's pixels went (the diagonal is its accuracy)."""
+    cm = np.asarray(cm, dtype=np.float64)
+    present = [k for k in range(1, len(cm)) if cm[k].sum() > 0 or cm[:, k].sum() > 0]
+    sub = cm[np.ix_(present, present)]
+    rows = sub.sum(1, keepdims=True)
+    norm = np.divide(sub, rows, out=np.zeros_like(sub), where=rows > 0)
+    n = len(present)
+    fig, ax = plt.subplots(figsize=(1.2 + 0.42 * n, 1.0 + 0.4 * n))
+    im = ax.imshow(norm, vmin=0, vmax=1, cmap="Blues")
+    labels = [names[k] for k in present]
+    ax.set_xticks(range(n), labels, rotation=60, ha="right", fontsize=8)
+    ax.set_yticks(range(n), labels, fontsize=8)
+    ax.set_xlabel("predicted")
+    ax.set_ylabel("true (row-normalised)")
+    for i in range(n):
+        for j in range(n):
+            if norm[i, j] >= 0.005:
+                ax.text(j, i, f"{100 * norm[i, j]:.0f}", ha="center", va="center", fontsize=6,
+                        color="white" if norm[i, j] > 0.6 else "black")
+    fig.colorbar(im, ax=ax, fraction=0.04)
+    if title:
+        ax.set_title(title, fontsize=10)
+    return save_figure(fig, path)

@@ -21,6 +21,7 @@ from torch import Tensor, nn
 from semmap.classes import CLASS_NAMES, NUM_CLASSES
 from semmap.data.base import RGBDDataset
 from semmap.errors import ConfigError, DataError, SemmapError
+from semmap.evaluation.figures import confusion_figure
 from semmap.evaluation.overlays import segmentation_examples, to_uint8
 from semmap.evaluation.report import html_figure, html_page, html_paragraph, html_table, markdown_table, num, pct
 from semmap.evaluation.segmentation import confusion_matrix, summary_block
@@ -144,6 +145,16 @@ def segmentation_report(evaluation: FrameEvaluation, net: nn.Module, meta: dict,
     return report
 
 
+def confusion_record(evaluation: FrameEvaluation) -> dict:
+    """confusion.json: pixel counts, rows = true class, columns = predicted, class 0 (unlabelled) rows not counted;
+    `refined` is the same after the refinement step (the dense CRF) when there is one."""
+    record = {"classes": list(CLASS_NAMES), "rows": "true class", "columns": "predicted class",
+              "network": evaluation.confusion.tolist()}
+    if evaluation.refined is not None:
+        record["refined"] = evaluation.refined.tolist()
+    return record
+
+
 def write_pages(report: dict, output_dir: Path, figure: str | None) -> None:
     headline = ["overall accuracy", "mean class accuracy", "mIoU", "frames", "ms / frame", "params", "MB"]
     values = [pct(report["overall_acc"]), pct(report["mean_class_acc"]), pct(report["miou"]), report["frames"],
@@ -161,6 +172,10 @@ def write_pages(report: dict, output_dir: Path, figure: str | None) -> None:
     if figure:
         md += ["", f"![examples]({figure})"]
         blocks.append(html_figure(figure, "colour, ground truth, prediction, overlay"))
+    if report.get("confusion_figure"):
+        md += ["", "## Confusion matrix", "", f"![confusion matrix]({report['confusion_figure']})",
+               "", f"Pixel counts in `{report['confusion']}` (rows: true class, columns: predicted)."]
+        blocks.append(html_figure(report["confusion_figure"], "confusion matrix, rows normalised"))
     if "post_crf" in report:  # the dense CRF: the paper's Table 1 shape and its Fig. 1
         split = report.get("split") or "all frames"
         headers, rows = table1([(f"{report['model']}, {split}", report)])
@@ -206,6 +221,11 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
             refiners = {f"CRF I={i}": instantiate(cfg.task.refine, iterations=i) for i in (3, 5)}
             report["crf_examples"] = crf_examples_figure(evaluation.examples, refiners,
                                                          output_dir / "crf_examples.png").name
+    write_json_atomic(output_dir / "confusion.json", confusion_record(evaluation))
+    report["confusion"] = "confusion.json"
+    report["confusion_figure"] = confusion_figure(
+        evaluation.confusion.numpy(), output_dir / "confusion.png",
+        title=f"{report['model']}: where each class's pixels went (%)").name
     write_json_atomic(output_dir / "report.json", report)
     write_pages(report, output_dir, figure)
     print(f"{report['model']}: overall acc {pct(report['overall_acc'])}%  mean class acc "
