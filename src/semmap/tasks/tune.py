@@ -27,13 +27,13 @@ from semmap.tasks.map_config import choose_scenes
 from semmap.tuning.accuracy import AccuracySample, choose_accuracy_model, conditional_mi, fit_accuracy
 from semmap.tuning.density import density, fit_density
 from semmap.tuning.measure import (FramePool, LabelSources, SceneRun, accuracy_sample, check_mobilenet, density_run,
-                                   density_setting, file_digest, pipeline_run, timing_sample)
+                                   density_setting, pipeline_run, timing_sample)
 from semmap.tuning.pareto import pareto_front, realtime
 from semmap.tuning.polynomial import FitError
 from semmap.tuning.space import (Setting, accuracy_setting, candidate_settings, cells, parse_shard, sample_rng,
                                  shard_indices, timing_setting)
 from semmap.tuning.timing import TimingSample, fit_timing, min_timing_samples
-from semmap.utils.io import read_json, write_json_atomic, write_text_atomic
+from semmap.utils.io import file_digest, read_json, write_json_atomic, write_text_atomic
 
 log = logging.getLogger(__name__)
 WIDTH_KEYS = {0.5: "tune.ckpt_w05", 1.0: "tune.ckpt_w1"}

@@ -3,7 +3,6 @@ maps built with build_maps and scored with score_maps. Nothing is written or pri
 
 from __future__ import annotations
 
-import hashlib
 import math
 import statistics
 from dataclasses import dataclass
@@ -35,15 +34,6 @@ def check_mobilenet(meta: dict, path: str | Path, width: float, key: str) -> Non
         raise DataError(path, f"is a {arch}, not a MobileNet: {key} must be a {MOBILENET} checkpoint of width {width:g}")
     if have is None or not math.isclose(float(have), width):
         raise DataError(path, f"is a MobileNet of width {have}, not {width:g} as {key} states")
-
-
-def file_digest(path: str | Path) -> str:
-    """sha256 of a file (merged samples must come from the same checkpoints)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 class LabelSources:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import secrets
@@ -294,3 +295,12 @@ def read_matrix(path: str | Path, shape: tuple[int, int], what: str = "matrix") 
     if values.size != shape[0] * shape[1]:
         raise DataError(path, f"{what} must hold {shape[0]}x{shape[1]} numbers, found {values.size}")
     return values.reshape(shape)
+
+
+def file_digest(path: str | Path) -> str:
+    """sha256 of a file's bytes (hex): which checkpoint made a set of outputs."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
