@@ -9,7 +9,7 @@ defaults:
   - task: inspect
   - _self_
 
-output_dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+output_dir: outputs/${task.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}  # by task, as train.py writes outputs/train/...
 seed: 0
 device: cpu  # or cuda
 

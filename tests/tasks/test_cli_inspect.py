@@ -81,4 +81,14 @@ def test_default_output_dir_is_dated(tmp_path):
                           "--resolve"], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     line = next(line for line in run.stdout.splitlines() if line.startswith("output_dir:"))
-    assert Path(line.split(":", 1)[1].strip()).parts[0] == "outputs"
+    parts = Path(line.split(":", 1)[1].strip()).parts
+    assert parts[:2] == ("outputs", "inspect") and len(parts) == 4  # outputs/<task>/<date>/<time>
+    assert len(parts[2]) == 10 and parts[2][4] == "-" and len(parts[3]) == 8
+
+
+def test_train_default_output_dir_is_by_task():
+    run = subprocess.run([sys.executable, str(REPO / "train.py"), "--cfg", "job", "--resolve"], cwd=REPO,
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    line = next(line for line in run.stdout.splitlines() if line.startswith("output_dir:"))
+    assert Path(line.split(":", 1)[1].strip()).parts[:2] == ("outputs", "train")
