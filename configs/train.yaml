@@ -1,6 +1,6 @@
 # python train.py [experiment=mobilenet_rgbd_w05] [data=...] [key=value ...] output_dir=DIR
 # Trains a segmenter with Lightning; writes DIR/checkpoints/{last,best-*}.ckpt, DIR/tensorboard/, DIR/report.json.
-# Resume exactly (same step, optimizer and scheduler state): ckpt_path=DIR/checkpoints/last.ckpt
+# Resume exactly (same step, optimizer and scheduler state): ckpt_path=last output_dir=DIR (or ckpt_path=DIR/checkpoints/last.ckpt)
 defaults:
   - _self_
   - data: synthetic
@@ -15,7 +15,7 @@ defaults:
 num_classes: 21          # 20 ScanNet classes + unlabelled (0); the one definition, interpolated below
 output_dir: outputs/train/${now:%Y-%m-%d}/${now:%H-%M-%S}
 seed: 0
-ckpt_path: null          # a last.ckpt to resume from
+ckpt_path: null          # a last.ckpt to resume from; last = output_dir's checkpoints/last.ckpt (the run goes on there)
 
 task:
   name: train

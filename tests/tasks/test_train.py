@@ -40,6 +40,25 @@ def trained(tmp_path_factory, synthetic):
 
 
 @pytest.mark.slow
+def test_ckpt_path_last_resumes_in_the_run_folder_and_its_curves_continue(tmp_path, synthetic):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from semmap.errors import ConfigError
+
+    run_dir = tmp_path / "run"
+    common = ["model.width_mult=0.25", "trainer.val_check_interval=8", "trainer.log_every_n_steps=1", "task.test=false"]
+    with pytest.raises(ConfigError, match=r"ckpt_path=last resumes .*run/checkpoints/last.ckpt, which does not exist"):
+        train([*common, "trainer.max_steps=8", "ckpt_path=last"], run_dir)
+    train([*common, "trainer.max_steps=8"], run_dir)
+    report = train([*common, "trainer.max_steps=16", "ckpt_path=last"], run_dir)
+    assert report["resumed_from"] == str(run_dir / "checkpoints" / "last.ckpt") and report["global_step"] == 16
+    assert torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=True)["global_step"] == 16
+    events = EventAccumulator(str(run_dir / "tensorboard")).Reload()
+    steps = [e.step for e in events.Scalars("train/loss")]
+    assert min(steps) < 8 <= max(steps) and max(steps) >= 14 and len(steps) == len(set(steps))  # one curve, on
+
+
+@pytest.mark.slow
 def test_training_lowers_the_loss_and_beats_chance_on_held_out_frames(trained):
     report = trained["resumed"]
     assert report["train_loss_last"] < 0.8 * trained["first"]["train_loss_first"]

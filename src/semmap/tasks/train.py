@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
+import warnings
 from pathlib import Path
 
 import torch
@@ -11,7 +12,7 @@ from hydra.utils import get_class, instantiate
 from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
 
-from semmap.errors import DataError
+from semmap.errors import ConfigError, DataError
 from semmap.evaluation.segmentation import summary_block
 from semmap.models.checkpoint import read_checkpoint
 from semmap.utils.io import write_json_atomic
@@ -26,6 +27,20 @@ def check_resume(path: str | Path, net) -> Path:
     if meta.get("builder") != net.spec["builder"] or meta.get("kwargs") != net.spec["kwargs"]:
         raise DataError(path, f"holds {meta.get('arch')} {meta.get('kwargs')}, but the config builds "
                               f"{net.arch} {net.spec['kwargs']}: choose the matching model= / experiment=")
+    return path
+
+
+def resume_path(ckpt_path, output_dir: Path) -> Path | None:
+    """The checkpoint to resume from: ckpt_path=last is the run folder's checkpoints/last.ckpt (the run then goes
+    on in that folder: checkpoints and TensorBoard curves continue); any other value is the path itself."""
+    if not ckpt_path:
+        return None
+    if str(ckpt_path) != "last":
+        return Path(ckpt_path)
+    path = output_dir / "checkpoints" / "last.ckpt"
+    if not path.is_file():
+        raise ConfigError(f"ckpt_path=last resumes {path}, which does not exist: give output_dir=the folder of "
+                          "the run to resume, or ckpt_path=PATH/last.ckpt")
     return path
 
 
@@ -76,7 +91,10 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     net = instantiate(cfg.model)
     scheduler = instantiate(cfg.scheduler) if cfg.get("scheduler") else None
     module = instantiate(cfg.module)(net=net, optimizer=instantiate(cfg.optimizer), scheduler=scheduler)
-    ckpt_path = check_resume(cfg.ckpt_path, net) if cfg.get("ckpt_path") else None
+    resume = resume_path(cfg.get("ckpt_path"), output_dir)
+    ckpt_path = check_resume(resume, net) if resume else None
+    if ckpt_path is not None:  # resuming into the folder that holds the checkpoint is the point, not a mistake
+        warnings.filterwarnings("ignore", message=r"Checkpoint directory .* exists and is not empty")
 
     # Paths come from the run folder (which DDP child processes share), not from interpolated strings.
     callbacks = []
