@@ -11,6 +11,8 @@ defaults:
 
 output_dir: outputs/${task.name}/${now:%Y-%m-%d}/${now:%H-%M-%S}  # by task, as train.py writes outputs/train/...
 seed: 0
+extras:
+  print_config: false  # print the resolved config as a tree at start
 device: cpu  # or cuda
 
 hydra:

@@ -8,13 +8,17 @@ defaults:
   - optimizer: adam
   - scheduler: poly
   - trainer: cpu
-  - logger: tensorboard
+  - logger: tensorboard    # tensorboard | csv | many (both) | null
+  - callbacks: default     # checkpoints (best, last), final-step validation, learning-rate monitor
   - experiment: null
   - hparams_search: null
+  - debug: null            # fdr (one batch of each stage) | overfit (memorise two batches) | profiler
 
 num_classes: 21          # 20 ScanNet classes + unlabelled (0); the one definition, interpolated below
 output_dir: outputs/train/${now:%Y-%m-%d}/${now:%H-%M-%S}
 seed: 0
+extras:
+  print_config: false    # print the resolved config as a tree at start
 ckpt_path: null          # a last.ckpt to resume from; last = output_dir's checkpoints/last.ckpt (the run goes on there)
 
 task:
@@ -37,6 +41,7 @@ datamodule:
   crop_size: [224, 224]
   scale_area: [0.25, 1.0]  # random rescale by area, then a random crop (the paper's augmentation)
   flip: true
+  augment: true          # false: whole training frames, no rescale, crop or flip
   train_samples_per_epoch: null
   cache_frames: true     # decoded training frames kept in memory: only the first epoch reads and decodes images
   split_group: ${oc.select:data.split_group,1}  # val/test take whole runs of this many scenes (synthetic: 5)
@@ -54,29 +59,6 @@ module:                  # built by the train task with the net, optimizer and s
   class_weight_power: 1.0  # weight = frequency ** -power (1 = inverse frequency, 0.5 = its square root)
   log_images: 4          # validation frames shown as TensorBoard panels
   channels_last: true    # NHWC memory format (faster convolutions)
-
-callbacks:
-  checkpoint:            # best by validation mean per-class accuracy (the paper's criterion)
-    _target_: lightning.pytorch.callbacks.ModelCheckpoint
-    dirpath: ${output_dir}/checkpoints   # the train task points every checkpoint callback at the run folder
-    filename: best-step{step}
-    auto_insert_metric_name: false
-    monitor: val/mean_class_acc
-    mode: max
-    save_top_k: 1
-  last:                  # last.ckpt, rewritten every trainer.val_check_interval steps and at the end: resume with ckpt_path=
-    _target_: semmap.lit.callbacks.LastModelCheckpoint
-    dirpath: ${output_dir}/checkpoints
-    filename: last
-    monitor: null
-    save_top_k: 1
-    every_n_train_steps: ${trainer.val_check_interval}
-    enable_version_counter: false
-  final_validation:      # validate the weights of the last step too (max_steps not a multiple of val_check_interval)
-    _target_: semmap.lit.callbacks.ValidateFinalStep
-  lr_monitor:
-    _target_: lightning.pytorch.callbacks.LearningRateMonitor
-    logging_interval: step
 
 hydra:
   callbacks:

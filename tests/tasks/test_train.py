@@ -338,3 +338,36 @@ def test_bad_model_settings_are_one_line_errors(tmp_path, override, message, syn
     assert result.returncode == 2, result.stderr[-2000:]
     assert result.stderr.strip().splitlines() == [f"error: {message}"]
     assert "Traceback" not in result.stderr + result.stdout
+
+
+# --- the template's conventions: debug configs, loggers, the printed config ------------------------------------
+DEBUG = [SYNTHETIC_OVERRIDE, "data.every_n=6", "data.image_size=[60,80]", "datamodule.crop_size=[48,48]",
+         "datamodule.num_workers=0", "model.width_mult=0.25", "module.log_images=1", "task.test=false"]
+
+
+@pytest.mark.slow
+def test_debug_configs_and_several_loggers(tmp_path, synthetic):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from helpers import run_main
+
+    fdr = run_main("train.py", [*DEBUG, "debug=fdr", "task.test=true", "extras.print_config=true",
+                                f"output_dir={tmp_path / 'fdr'}"])
+    assert fdr.code == 0, fdr.stderr[-2000:]
+    lines = fdr.stdout.splitlines()
+    assert lines[0] == "config" and "├── trainer" in lines and "│   fast_dev_run: true" in lines
+    report = json.loads((tmp_path / "fdr" / "report.json").read_text())
+    assert report["global_step"] == 1 and "test" in report  # one batch of each stage
+    assert not list((tmp_path / "fdr").rglob("*.ckpt"))  # fast_dev_run writes no checkpoint
+
+    overfit = train([*DEBUG, "debug=overfit", "trainer.max_steps=30"], tmp_path / "overfit")
+    assert overfit["train_loss_last"] < 0.7 * overfit["train_loss_first"], overfit  # two batches, memorised
+
+    out = tmp_path / "profiled"
+    train([*DEBUG, "debug=profiler", "logger=many", "trainer.max_steps=6", "trainer.val_check_interval=3",
+           "trainer.log_every_n_steps=1"], out)
+    assert "run_training_batch" in (out / "fit-profile.txt").read_text()
+    header, *rows = (out / "csv" / "metrics.csv").read_text().splitlines()
+    assert "train/loss" in header.split(",") and "val/mean_class_acc" in header.split(",") and len(rows) >= 6
+    events = EventAccumulator(str(out / "tensorboard")).Reload()
+    assert "train/loss" in events.Tags()["scalars"] and events.Tags()["images"]  # images to TensorBoard

@@ -19,6 +19,7 @@ from semmap.lit.panels import panel_row, stack_rows
 from semmap.models.checkpoint import META_KEY, segmenter_meta
 from semmap.models.inference import predict_logits
 from semmap.utils.probabilities import predicted_labels
+from semmap.lit.loggers import image_writer
 
 log = logging.getLogger(__name__)
 
@@ -116,8 +117,8 @@ class SegmentationModule(L.LightningModule):
                     self.log(f"{prefix}/{key}/{CLASS_NAMES[i]}", float(values[i]))
         self.last_metrics[prefix] = {"confusion": cm, "global_step": int(self.global_step), **metrics}
         if self._panels and self.trainer.is_global_zero:
-            writer = getattr(self.logger, "experiment", None)
-            if hasattr(writer, "add_image"):
+            writer = image_writer(self.loggers)
+            if writer is not None:
                 writer.add_image(f"{prefix}/rgb_depth_truth_prediction", stack_rows(self._panels),
                                  self.global_step, dataformats="HWC")
         self._panels = []

@@ -21,6 +21,7 @@ from semmap.neural.field import SemanticField
 from semmap.neural.losses import LossWeights
 from semmap.neural.optimise import Sampling, make_optimizer, step_losses
 from semmap.utils.probabilities import predicted_labels
+from semmap.lit.loggers import image_writer
 
 log = logging.getLogger(__name__)
 
@@ -123,8 +124,8 @@ class SemSLAMModule(L.LightningModule):
         for key in ("miou", "input_miou", "depth_l1", "psnr", "coverage"):
             if not math.isnan(metrics[key]):
                 self.log(f"val/{key}", metrics[key], prog_bar=key in ("miou", "depth_l1"))
-        writer = getattr(self.logger, "experiment", None) if self.logger else None
-        if writer is not None and hasattr(writer, "add_image") and self.log_images:
+        writer = image_writer(self.loggers)
+        if writer is not None and self.log_images:
             rows = [panel(v, labels, r, self.max_depth) for v, labels, r in scores.renders[:self.log_images]]
             writer.add_image("val/input_over_rendered", stack_rows(rows), self.global_step, dataformats="HWC")
 

@@ -80,6 +80,22 @@ class CheckSettings(Callback):
         _checked = True
 
 
+def config_tree(cfg: DictConfig) -> str:
+    """The resolved config as a tree: one branch per top-level section (hydra's own left out), YAML below it."""
+    keys = [k for k in cfg if k != "hydra"]
+    lines = ["config"]
+    for n, key in enumerate(keys):
+        last = n == len(keys) - 1
+        value = cfg[key]
+        if OmegaConf.is_config(value):
+            lines.append(("└── " if last else "├── ") + str(key))
+            body = OmegaConf.to_yaml(value).rstrip("\n").split("\n")
+            lines += [("    " if last else "│   ") + line for line in body]
+        else:
+            lines.append(("└── " if last else "├── ") + f"{key}: {value}")
+    return "\n".join(lines)
+
+
 def run_task(cfg: DictConfig):
     """Resolve and save the config, then call cfg.task.run(cfg, output_dir)."""
     global _task_started, _checked
@@ -94,6 +110,8 @@ def run_task(cfg: DictConfig):
         out.mkdir(parents=True, exist_ok=True)
         OmegaConf.resolve(cfg)
         write_text_atomic(out / "config.yaml", OmegaConf.to_yaml(cfg))
+        if OmegaConf.select(cfg, "extras.print_config", default=False):
+            print(config_tree(cfg), flush=True)
         if "seed" in cfg and cfg.seed is not None:
             import lightning
 

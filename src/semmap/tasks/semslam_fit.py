@@ -31,6 +31,7 @@ from semmap.neural.mesh import extract_mesh, write_mesh_ply
 from semmap.neural.optimise import Sampling
 from semmap.tasks.train import remove_new, run_outputs, snapshot
 from semmap.utils.io import write_json_atomic
+from semmap.lit.loggers import build_loggers
 
 log = logging.getLogger(__name__)
 
@@ -109,7 +110,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
 
     callbacks = [instantiate(c, dirpath=str(output_dir / "checkpoints")) for c in (cfg.get("callbacks") or {}).values()
                  if c is not None]
-    logger = instantiate(cfg.logger, save_dir=str(output_dir)) if cfg.get("logger") else False
+    logger = build_loggers(cfg.get("logger"), output_dir)
     trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=logger, default_root_dir=str(output_dir))
     outputs = run_outputs(output_dir, logger)
     before = snapshot(outputs)

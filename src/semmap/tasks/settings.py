@@ -183,7 +183,7 @@ RULES: dict[str, Rule] = {
     "scheduler.div_factor": positive, "scheduler.final_div_factor": positive,
     "datamodule": Section(null=True), "module": Section(null=True), "datamodule.dataset": AnyValue(), "datamodule.batch_size": count, "datamodule.eval_batch_size": count,
     "datamodule.crop_size": list_of(integer(8), length=2, kind="[H, W]"),
-    "datamodule.scale_area": pair(open_fraction), "datamodule.flip": Bool(), "datamodule.num_workers": integer(0),
+    "datamodule.scale_area": pair(open_fraction), "datamodule.flip": Bool(), "datamodule.augment": Bool(), "datamodule.num_workers": integer(0),
     "datamodule.max_depth": positive, "datamodule.splits": Dict(null=True, kind="a mapping of split to scenes"),
     "datamodule.split_group": count, "datamodule.val_fraction": fraction, "datamodule.test_fraction": fraction,
     "datamodule.train_samples_per_epoch": maybe_count, "datamodule.cache_frames": Bool(),
@@ -202,8 +202,15 @@ RULES: dict[str, Rule] = {
     "trainer.num_sanity_val_steps": integer(-1), "trainer.log_every_n_steps": count,
     "trainer.gradient_clip_val": number(0, null=True), "trainer.deterministic": one_of(Bool(), choice("warn")),
     "trainer.enable_progress_bar": Bool(),
+    "trainer.fast_dev_run": one_of(Bool(), count, note="true or a number of batches"),
+    "trainer.overfit_batches": one_of(integer(0), open_fraction, note="batches, or a fraction of them"),
+    "trainer.profiler": one_of(Section(null=True), choice("simple", "advanced", "pytorch")),
+    "trainer.profiler.dirpath": path(null=True), "trainer.profiler.filename": text(null=True),
     "logger": Section(null=True), "logger.save_dir": path(), "logger.name": text(),
     "logger.version": one_of(integer(0), text()), "logger.default_hp_metric": Bool(),
+    "logger.*": Section(null=True), "logger.*.save_dir": path(), "logger.*.name": text(),
+    "logger.*.version": one_of(integer(0), text()), "logger.*.default_hp_metric": Bool(),
+    "extras": Section(), "extras.print_config": Bool(),
     "callbacks": Section(null=True), "callbacks.*": Section(null=True),
     "callbacks.*.dirpath": path(null=True), "callbacks.*.filename": text(), "callbacks.*.monitor": text(null=True),
     "callbacks.*.mode": choice("min", "max"), "callbacks.*.save_top_k": integer(-1),
@@ -257,6 +264,8 @@ def rule_for(key: str, rules: Mapping[str, Rule] = RULES) -> Rule | None:
     if key in rules:
         return rules[key]
     parts = key.split(".")
+    if parts[-1] in SPECIAL:  # instantiate's own keys, before a pattern such as logger.* could claim them
+        return SPECIAL[parts[-1]]
     for pattern, rule in rules.items():
         if "*" in pattern:
             shape = pattern.split(".")

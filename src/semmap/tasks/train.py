@@ -14,6 +14,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from semmap.errors import ConfigError, DataError
 from semmap.evaluation.segmentation import summary_block
+from semmap.lit.loggers import build_loggers, log_dirs
 from semmap.models.checkpoint import read_checkpoint
 from semmap.utils.io import write_json_atomic
 
@@ -48,10 +49,9 @@ def run_outputs(output_dir: Path, logger) -> list[Path]:
     """The folders a training run fills: DIR/checkpoints and the logger's folder (DIR/tensorboard), those inside
     the run folder only."""
     folders = [output_dir / "checkpoints"]
-    log_dir = getattr(logger, "log_dir", None) if logger else None
-    if log_dir and Path(log_dir).resolve() != output_dir.resolve() and \
-            Path(log_dir).resolve().is_relative_to(output_dir.resolve()):
-        folders.append(Path(log_dir))
+    for log_dir in log_dirs(logger):
+        if log_dir.resolve() != output_dir.resolve() and log_dir.resolve().is_relative_to(output_dir.resolve()):
+            folders.append(log_dir)
     return folders
 
 
@@ -105,7 +105,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
         is_checkpoint = bool(target) and issubclass(get_class(str(target)), ModelCheckpoint)
         extra = {"dirpath": str(output_dir / "checkpoints")} if is_checkpoint else {}
         callbacks.append(instantiate(callback_cfg, **extra))
-    logger = instantiate(cfg.logger, save_dir=str(output_dir)) if cfg.get("logger") else False
+    logger = build_loggers(cfg.get("logger"), output_dir)
     trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=logger, default_root_dir=str(output_dir))
 
     # A run that fails (bad data, Ctrl-C) before its first step leaves no TensorBoard events or checkpoints
