@@ -17,6 +17,7 @@ defaults:
 num_classes: 21          # 20 ScanNet classes + unlabelled (0); the one definition, interpolated below
 output_dir: outputs/train/${now:%Y-%m-%d}/${now:%H-%M-%S}
 seed: 0
+optimized_metric: null   # what train.py returns to a Hydra sweeper (hparams_search=optuna: val/mean_class_acc)
 extras:
   print_config: false    # print the resolved config as a tree at start
 ckpt_path: null          # a last.ckpt to resume from; last = output_dir's checkpoints/last.ckpt (the run goes on there)

@@ -164,6 +164,58 @@ def test_hparams_search_multirun_writes_the_summary(tmp_path, synthetic):
     assert (out / "search_summary.md").is_file()
 
 
+TINY_TRAINING = [SYNTHETIC_OVERRIDE, "data.every_n=30", "data.image_size=[60,80]", "datamodule.crop_size=[48,48]",
+                 "datamodule.num_workers=0", "datamodule.batch_size=4", "trainer.max_steps=2",
+                 "trainer.val_check_interval=2", "trainer.enable_progress_bar=false", "task.test=false",
+                 "model.width_mult=0.25"]
+
+
+@pytest.mark.slow
+def test_a_trial_with_a_user_error_fails_alone_and_the_sweep_goes_on(tmp_path, synthetic):
+    out = tmp_path / "search"
+    result = run_cli("train.py", ["hparams_search=random_lr_wd", "search.trial=0", "datamodule.batch_size=4,0",
+                                  *TINY_TRAINING[:5], *TINY_TRAINING[6:], f"output_dir={out}"])
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "datamodule.batch_size=0" in result.stderr and "the sweep goes on" in result.stderr
+    assert "Traceback" not in result.stderr
+    summary = json.loads((out / "search_summary.json").read_text())
+    done, failed = summary["trials"]
+    assert done["status"] == "done" and summary["best"]["job"] == 0
+    assert failed["job"] == 1 and failed["status"].startswith("failed: datamodule.batch_size=0: must be")
+    assert (out / "1" / "failed.txt").is_file() and not (out / "1" / "report.json").exists()
+
+
+@pytest.mark.slow
+def test_optuna_search_returns_the_validation_score_of_each_trial(tmp_path, synthetic):
+    import yaml
+
+    out = tmp_path / "optuna"
+    result = run_cli("train.py", ["hparams_search=optuna", "hydra.sweeper.n_trials=3",
+                                  "hydra.sweeper.sampler.n_startup_trials=2", *TINY_TRAINING, f"output_dir={out}"])
+    assert result.returncode == 0, result.stderr[-3000:]
+    best = yaml.safe_load((out / "optimization_results.yaml").read_text())
+    reports = [json.loads((out / str(k) / "report.json").read_text()) for k in range(3)]
+    scores = [r["best_val_mean_class_acc"] for r in reports]
+    assert best["name"] == "optuna" and best["best_value"] == pytest.approx(max(scores))
+    configs = [OmegaConf.load(out / str(k) / "config.yaml") for k in range(3)]
+    lrs = [c.optimizer.lr for c in configs]
+    assert len(set(lrs)) == 3 and all(1e-4 <= lr <= 1e-2 for lr in lrs)  # each trial its own proposal
+    winner = configs[scores.index(max(scores))]
+    assert best["best_params"]["optimizer.lr"] == pytest.approx(winner.optimizer.lr)
+    summary = json.loads((out / "search_summary.json").read_text())
+    assert [t["status"] for t in summary["trials"]] == ["done"] * 3
+
+
+def test_the_optimised_metric_is_read_from_the_report():
+    from semmap.tasks.runner import metric_value
+
+    report = {"best_val_mean_class_acc": 0.41, "val": {"mean_class_acc": 0.38, "miou": 0.2}, "global_step": 5}
+    assert metric_value(report, "val/mean_class_acc") == 0.41  # the best validation, as the checkpoint keeps
+    assert metric_value(report, "val/miou") == 0.2 and metric_value(report, "global_step") == 5
+    with pytest.raises(ConfigError, match="optimized_metric=val/nothing is not a number in this run's report"):
+        metric_value(report, "val/nothing")
+
+
 def test_compare_models_refuses_checkpoints_of_different_splits(tmp_path):
     from semmap.tasks import compare_models
 

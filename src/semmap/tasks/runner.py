@@ -20,6 +20,7 @@ log = logging.getLogger(__name__)
 USER_ERROR = 2
 _task_started = False
 _checked = False  # CheckSettings validated the job about to run
+_job_error: BaseException | None = None  # ... or found this user error in a multirun job's settings
 
 
 def output_dir() -> Path:
@@ -65,10 +66,18 @@ class CheckSettings(Callback):
         self._check(config)  # the settings every job shares, before the sweep folder is made
 
     def on_job_start(self, config: DictConfig, **kwargs) -> None:
+        global _checked, _job_error
         from hydra.types import RunMode
 
-        if OmegaConf.select(config, "hydra.mode") == RunMode.MULTIRUN:
-            self._check(config)  # each job's own values (the swept ones)
+        if OmegaConf.select(config, "hydra.mode") == RunMode.MULTIRUN:  # each job's own values (the swept ones)
+            _job_error = None
+            try:
+                check_settings(config)
+                _checked = True
+            except Exception as error:  # noqa: BLE001 - a job's bad setting fails that job, not the sweep
+                if user_error_message(error) is None:
+                    raise
+                _job_error = error
 
     @staticmethod
     def _check(config: DictConfig) -> None:
@@ -98,11 +107,14 @@ def config_tree(cfg: DictConfig) -> str:
 
 def run_task(cfg: DictConfig):
     """Resolve and save the config, then call cfg.task.run(cfg, output_dir)."""
-    global _task_started, _checked
+    global _task_started, _checked, _job_error
     _task_started = True
     from hydra.utils import instantiate
 
     try:
+        if _job_error is not None:  # a multirun job whose own settings are wrong: that job fails, the sweep goes on
+            error, _job_error = _job_error, None
+            raise error
         if not _checked:  # called without the CheckSettings callback: validate here, before anything is written
             check_settings(cfg)
         _checked = False
@@ -117,9 +129,49 @@ def run_task(cfg: DictConfig):
 
             lightning.seed_everything(int(cfg.seed), workers=True, verbose=False)
         task: Callable = instantiate(cfg.task.run)
-        return task(cfg, out)
+        report = task(cfg, out)
+        metric = OmegaConf.select(cfg, "optimized_metric", default=None)
+        return report if metric is None else metric_value(report, str(metric))
     except Exception as error:  # noqa: BLE001 - user errors become one line; bugs keep their traceback
+        if in_multirun() and user_error_message(error) is not None:
+            return failed_trial(error, output_dir())
         exit_on_user_error(error)
+
+
+def in_multirun() -> bool:
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
+FAILED = "failed.txt"  # a multirun job's user error, in its folder
+
+
+def failed_trial(error: BaseException, out: Path) -> float:
+    """A multirun job stopped by a user error: one line on stderr and in DIR/failed.txt, and NaN as its result
+    (Optuna records the trial as failed), so the sweep goes on with the next job."""
+    message = user_error_message(error)
+    print(f"error: {message} (job {out}; the sweep goes on)", file=sys.stderr)
+    write_text_atomic(out / FAILED, message + "\n")
+    return float("nan")
+
+
+def metric_value(report: dict, name: str) -> float:
+    """The optimised metric of a run's report (Hydra sweepers read it): `val/mean_class_acc` is the best validation
+    score (best_val_mean_class_acc) where the report has one, else a/b is report[a][b], or a top-level key."""
+    best = "best_" + name.replace("/", "_")
+    if isinstance(report.get(best), (int, float)):
+        return float(report[best])
+    value = report
+    for part in name.split("/"):
+        value = value.get(part) if isinstance(value, dict) else None
+    if not isinstance(value, (int, float)):
+        value = report.get(name)
+    if not isinstance(value, (int, float)):
+        raise ConfigError(f"optimized_metric={name} is not a number in this run's report (it has: "
+                          f"{', '.join(k for k in report if not isinstance(report[k], (dict, list)))})")
+    return float(value)
 
 
 def _caused_by_semmap(error: BaseException | None) -> bool:

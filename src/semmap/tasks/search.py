@@ -18,6 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from semmap.evaluation.figures import plt, save_figure
 from semmap.evaluation.report import markdown_table
+from semmap.tasks.runner import FAILED
 from semmap.utils.io import write_json_atomic, write_text_atomic
 
 
@@ -39,6 +40,9 @@ def read_trials(sweep_dir: Path, metric: str) -> list[dict]:
     trials = []
     for job in sorted((p for p in sweep_dir.iterdir() if p.is_dir() and p.name.isdigit()), key=lambda p: int(p.name)):
         report_path, config_path = job / "report.json", job / "config.yaml"
+        if (job / FAILED).is_file():
+            trials.append({"job": int(job.name), "status": "failed: " + (job / FAILED).read_text().strip()})
+            continue
         if not report_path.is_file() or not config_path.is_file():
             trials.append({"job": int(job.name), "status": "no report (failed or unfinished)"})
             continue
@@ -60,7 +64,7 @@ def summarize(sweep_dir: Path, metric: str = "best_val_mean_class_acc") -> dict:
                "best_overrides": None if best is None else
                f"optimizer.lr={best['lr']:.6g} optimizer.weight_decay={best['weight_decay']:.6g}"}
     write_json_atomic(sweep_dir / "search_summary.json", summary)
-    rows = [[t["job"], t.get("trial", "-"), f"{t['lr']:.3g}" if t.get("lr") else "-",
+    rows = [[t["job"], "-" if t.get("trial") is None else t["trial"], f"{t['lr']:.3g}" if t.get("lr") else "-",
              f"{t['weight_decay']:.3g}" if t.get("weight_decay") else "-",
              f"{100 * t[metric]:.2f}" if isinstance(t.get(metric), (int, float)) else t["status"],
              "best" if t is best else ""] for t in trials]

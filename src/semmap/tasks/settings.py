@@ -211,6 +211,7 @@ RULES: dict[str, Rule] = {
     "logger.*": Section(null=True), "logger.*.save_dir": path(), "logger.*.name": text(),
     "logger.*.version": one_of(integer(0), text()), "logger.*.default_hp_metric": Bool(),
     "extras": Section(), "extras.print_config": Bool(),
+    "optimized_metric": text(null=True, note="a report key such as val/mean_class_acc"),
     "callbacks": Section(null=True), "callbacks.*": Section(null=True),
     "callbacks.*.dirpath": path(null=True), "callbacks.*.filename": text(), "callbacks.*.monitor": text(null=True),
     "callbacks.*.mode": choice("min", "max"), "callbacks.*.save_top_k": integer(-1),
