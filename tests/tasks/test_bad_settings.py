@@ -188,7 +188,7 @@ def test_a_key_without_a_rule_is_found():
 # values a config leaves to the user (???), or that a task or group option needs
 REQUIRED = {"data.root": "/data/set", "est": "est.txt", "ref": "ref.txt", "ckpt_path": "model.ckpt",
             "ckpt_paths": ["a.ckpt"], "reports": ["a/report.json"], "labels.path": "labels", "poses.path": "poses.txt",
-            "labels.ckpt_path": "model.ckpt"}
+            "labels.ckpt_path": "model.ckpt", "task.runs": ["runs/0"]}
 
 
 @pytest.mark.parametrize("primary, overrides", COMPOSITIONS, ids=IDS)

@@ -38,6 +38,16 @@ class Score2D:
         return Score2D(self.confusion + other.confusion, self.labelled + other.labelled,
                        self.covered + other.covered, self.frames + other.frames)
 
+    def state(self) -> dict:
+        """What the scores are computed from, as JSON (report.json's scores_2d; task=summarize merges them)."""
+        return {"confusion": self.confusion.tolist(), "labelled": self.labelled, "covered": self.covered,
+                "frames": self.frames}
+
+    @classmethod
+    def from_state(cls, state: dict) -> "Score2D":
+        return cls(torch.tensor(state["confusion"], dtype=torch.int64), int(state["labelled"]),
+                   int(state["covered"]), int(state["frames"]))
+
     def metrics(self) -> dict:
         """overall_acc, mean_class_acc, miou (over covered labelled pixels) and coverage; NaN when empty."""
         m = metrics_from_confusion(self.confusion)

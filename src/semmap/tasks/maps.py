@@ -81,6 +81,25 @@ def map_files(staging: Path | None) -> list[str]:
     return sorted(f"maps/{p.relative_to(staging).as_posix()}" for p in staging.rglob("*") if p.is_file())
 
 
+def combine_scenes(per_scene: dict[str, dict], order: list[str]) -> tuple[dict, dict]:
+    """(methods, frames) of a report over several scenes from the scenes' own reports: each map's 2D scores from
+    the merged confusions of all scenes (scores_2d), its other figures combined (combined_block); frame counts
+    summed. One code for a multi-scene run and for task=summarize's merge of single-scene runs."""
+    blocks, merged, counts = {}, {}, Counter()
+    for report in per_scene.values():
+        for key, block in report["methods"].items():
+            blocks.setdefault(key, []).append(block)
+            state = report["scores_2d"][key]
+            inf, held = merged.get(key, (Score2D(), Score2D()))
+            merged[key] = (inf.merge(Score2D.from_state(state["inference"])),
+                           held.merge(Score2D.from_state(state["heldout"])))
+        counts.update({"frames": report["frames"], "inference": report["inference_frames"],
+                       "heldout": report["heldout_frames"]})
+        counts.update({f"skipped_{k}": v for k, v in report["skipped"].items()})
+    keys = [k for k in order if k in blocks] + [k for k in blocks if k not in order]
+    return {key: combined_block(blocks[key], *merged[key]) for key in keys}, dict(counts)
+
+
 def map_scene(cfg: DictConfig, configs: dict, frames, track, label_source, output_dir: Path, folder: str | None,
               maps_root: Path | None = None):
     """Build, export, score and draw the maps of one scene; returns its report and its maps' 2D scores.
@@ -121,7 +140,9 @@ def map_scene(cfg: DictConfig, configs: dict, frames, track, label_source, outpu
               "gt_cloud_points": 0 if cloud is None else int(cloud[0].shape[0]), "track": dict(track.info),
               "labels_ms_per_frame": 1000 * observer.label_seconds / max(1, observer.frames),
               "methods": {k: method_block(m, scores[k], build, k, files.get(k)) for k, m in maps.items()},
-              "per_pixel": accuracy_of(observer.confusion)}
+              "per_pixel": accuracy_of(observer.confusion),
+              "scores_2d": {k: {"inference": v.inference.state(), "heldout": v.heldout.state()}
+                            for k, v in scores.items()}}
     if cfg_task.figures:
         from semmap.evaluation.map_figures import scene_figures
 
@@ -146,7 +167,7 @@ def build_and_evaluate(cfg: DictConfig, dataset, output_dir: Path) -> dict:
         label_source.check()
     scenes = choose_scenes(cfg.task, dataset, label_source)
     pose_source = instantiate(cfg.poses.source)
-    per_scene, blocks, merged, counts = {}, {}, {}, Counter()
+    per_scene = {}
     with maps_output(output_dir, bool(cfg.task.export)) as staging:  # DIR/maps: this run's whole set or nothing
         for scene in scenes:
             frames = dataset.select_scenes([scene])
@@ -154,14 +175,8 @@ def build_and_evaluate(cfg: DictConfig, dataset, output_dir: Path) -> dict:
             report, scores, chosen = map_scene(cfg, configs, frames, track, label_source, output_dir,
                                                None if len(scenes) == 1 else scene, maps_root=staging)
             per_scene[scene] = report
-            for key, block in report["methods"].items():
-                blocks.setdefault(key, []).append(block)
-                inf, held = merged.get(key, (Score2D(), Score2D()))
-                merged[key] = (inf.merge(scores[key].inference), held.merge(scores[key].heldout))
-            counts.update({"frames": len(frames), "inference": len(chosen.inference), "heldout": len(chosen.heldout)})
-            counts.update({f"skipped_{k}": v for k, v in chosen.skipped.items()})
             log.info("scene %s done", scene)
-        methods = {key: combined_block(blocks[key], *merged[key]) for key in configs if key in blocks}
+        methods, counts = combine_scenes(per_scene, list(configs))
         report = {"task": "maps", "data": cfg.data.name, "poses": cfg.poses.name, "labels": cfg.labels.name,
                   "labels_config": OmegaConf.to_container(cfg.labels, resolve=True),
                   "parameters": {"w": getattr(label_source, "width", None), "r": float(cfg.map.rescale),
@@ -169,7 +184,7 @@ def build_and_evaluate(cfg: DictConfig, dataset, output_dir: Path) -> dict:
                                  "I": getattr(label_source, "iterations", None)},
                   "resolutions": [float(r) for r in cfg.map.resolutions],
                   "ray_casting": "exact" if not cfg.map.get("coherence") else "coherent",
-                  "scenes": list(per_scene), "frames": dict(counts), "methods": methods, "per_scene": per_scene,
+                  "scenes": list(per_scene), "frames": counts, "methods": methods, "per_scene": per_scene,
                   "map_files": map_files(staging)}  # DIR/maps holds exactly these (task.export false: none)
         if cfg.task.figures:
             from semmap.evaluation.map_figures import resolution_plot

@@ -159,7 +159,7 @@ RULES: dict[str, Rule] = {
     "map.semslam.render_scale": open_fraction, "map.semslam.element_resolution": positive,
     # tasks
     "task.name": text(), "task.run": Section(), "task.scenes": scene_names, "task.scene": text(null=True), "task.split": split,
-    "task.progress": Bool(), "task.probs": Bool(), "task.overlays": Bool(), "task.align": alignment, "task.figure_frames": integer(0),
+    "task.progress": Bool(), "task.runs": list_of(path(), null=True), "task.probs": Bool(), "task.overlays": Bool(), "task.align": alignment, "task.figure_frames": integer(0),
     "task.checkpoint_every": count, "task.mesh": Bool(), "poses.first": AnyValue(), "task.figures": Bool(), "task.export": Bool(), "task.test": Bool(),
     "task.threads": threads, "task.examples": integer(0), "task.frames": integer(0), "task.sheet_frames": integer(0),
     "task.inference_eval_frames": accuracy_frames, "task.heldout_frames": accuracy_frames,
@@ -239,6 +239,8 @@ needs = lambda what: f"{what} needs it"  # noqa: E731
 CONTEXT: dict[tuple[str, str], dict[str, Rule]] = {
     ("task.name", "segmentation"): {"ckpt_path": path(required=needs("task=segmentation"))},
     ("task.name", "predict"): {"ckpt_path": path(required=needs("task=predict"))},
+    ("task.name", "summarize"): {"task.runs": list_of(path(), min_len=1, note="folders of task=maps runs: "
+                                                                            "task.runs=[DIR/0,DIR/1]")},
     ("task.name", "crf_compare"): {"ckpt_path": path(required=needs("task=crf_compare")), "task.frames": count},
     ("task.name", "crf_search"): {"ckpt_path": path(required=needs("task=crf_search")),
                                   "crf.iterations": integer(1, 5, note="0 leaves the output unchanged: search at "
