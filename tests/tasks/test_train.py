@@ -31,7 +31,10 @@ def train(overrides: list[str], output_dir: Path) -> dict:
 def trained(tmp_path_factory, synthetic):
     """30 steps, then resumed from last.ckpt at step 30 for 30 more (LR schedule over 60 steps throughout)."""
     root = tmp_path_factory.mktemp("train")
-    common = ["model.width_mult=0.25", "trainer.val_check_interval=30", "scheduler.total_iters=60", "optimizer.lr=0.005"]
+    # square-root class weights: at 60 steps inverse-frequency weights left the test room near chance on some
+    # machines (9-10% overall); with these it read 58.4 / 20.6% (mIoU 11.3%), far above the floors below
+    common = ["model.width_mult=0.25", "trainer.val_check_interval=30", "scheduler.total_iters=60", "optimizer.lr=0.005",
+              "module.class_weight_power=0.5"]
     first = train([*common, "trainer.max_steps=30", "task.test=false"], root / "first")
     last = root / "first" / "checkpoints" / "last.ckpt"
     saved = torch.load(last, weights_only=True)
