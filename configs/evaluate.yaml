@@ -2,6 +2,7 @@
 defaults:
   - data: synthetic
   - poses: gt          # gt | file (poses.path=...) | orb | semslam (task=semslam: tracked against the field)
+  - classes: scannet20 # the data's class set: scannet20 | nyu40 | ade20k | file (classes.path=FILE.tsv)
   - crf: default       # dense CRF refinement: crf.backend=fast|pydensecrf crf.iterations=0..5
   - labels: gt         # label source: gt | gt_noisy | files (labels.path=...) | segmenter (ckpt_path=...) | none
   - map: default       # task=maps map builders: map.methods, map.resolutions, r / c / s

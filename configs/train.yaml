@@ -4,6 +4,7 @@
 defaults:
   - _self_
   - data: synthetic
+  - classes: scannet20    # scannet20 | nyu40 | ade20k | file (classes.path=FILE.tsv)
   - model: mobilenet_rgbd_w05
   - optimizer: adam
   - scheduler: poly
@@ -14,7 +15,7 @@ defaults:
   - hparams_search: null
   - debug: null            # fdr (one batch of each stage) | overfit (memorise two batches) | profiler
 
-num_classes: 21          # 20 ScanNet classes + unlabelled (0); the one definition, interpolated below
+num_classes: ${classes.num_classes}  # of the class set (0 = unlabelled included); interpolated below
 output_dir: outputs/train/${now:%Y-%m-%d}/${now:%H-%M-%S}
 seed: 0
 optimized_metric: null   # what train.py returns to a Hydra sweeper (hparams_search=optuna: val/mean_class_acc)
@@ -47,11 +48,14 @@ datamodule:
   cache_frames: true     # decoded training frames kept in memory: only the first epoch reads and decodes images
   split_group: ${oc.select:data.split_group,1}  # val/test take whole runs of this many scenes (synthetic: 5)
   eval_every_n: 1        # validation and test during training read every n-th frame of their scenes
+  num_classes: ${num_classes}  # class ids 0..num_classes-1 counted for the class weights
 
 module:                  # built by the train task with the net, optimizer and scheduler above
   _target_: semmap.lit.segmentation.SegmentationModule
   _partial_: true
   num_classes: ${num_classes}
+  classes: ${classes.name}      # the class set the checkpoint records
+  classes_path: ${classes.path}
   max_depth: ${data.max_depth}
   image_size: ${data.image_size}
   aux_weight: 0.4        # weight of the auxiliary head's loss (models with aux: true)

@@ -115,3 +115,13 @@ def tum_root(tmp_path_factory):
     (seq / "depth.txt").write_text("\n".join(depth_lines) + "\n")
     shutil.copy(gt, seq / "groundtruth.txt")
     return seq.parent
+
+
+@pytest.fixture(scope="session")
+def ade20k_root(tmp_path_factory):
+    """A small ADEChallengeData2016-layout folder (helpers.write_ade20k): 6 training and 2 validation images."""
+    from helpers import write_ade20k
+
+    root = tmp_path_factory.mktemp("ade20k") / "ADEChallengeData2016"
+    write_ade20k(root, [(48, 64), (40, 72)])
+    return root

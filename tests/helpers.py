@@ -13,6 +13,7 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
@@ -159,3 +160,24 @@ def copy_seven_scenes(dst: Path, frames: int = 3) -> Path:
             shutil.copy(src / f"frame-{i:06d}.{suffix}", dst / f"frame-{i:06d}.{suffix}")
     shutil.copy(src / "camera-intrinsics.txt", dst)
     return dst
+
+
+def write_ade20k(root, sizes):
+    """An ADEChallengeData2016-layout fixture: blocks of a few classes, each in its own colour, images of the given
+    sizes; class 0 (other) along the border."""
+    from semmap.class_sets import ADE20K
+
+    rng = np.random.default_rng(0)
+    classes = [1, 4, 8, 20, 150]  # wall, floor, bed, chair, flag
+    for split, n in (("training", 6), ("validation", 2)):
+        (root / "images" / split).mkdir(parents=True)
+        (root / "annotations" / split).mkdir(parents=True)
+        for k in range(n):
+            h, w = sizes[k % len(sizes)]
+            label = np.zeros((h, w), np.uint8)
+            for j, c in enumerate(rng.permutation(classes)):
+                label[2:-2, 2 + j * (w - 4) // 5: 2 + (j + 1) * (w - 4) // 5] = c
+            rgb = ADE20K.palette[label].astype(np.int16) + rng.integers(-8, 8, (h, w, 3))
+            cv2.imwrite(str(root / "images" / split / f"ADE_{split}_{k:08d}.jpg"),
+                        np.clip(rgb, 0, 255).astype(np.uint8)[:, :, ::-1])
+            cv2.imwrite(str(root / "annotations" / split / f"ADE_{split}_{k:08d}.png"), label)

@@ -19,8 +19,9 @@ CONFIGS = REPO / "configs"
 PRIMARY = [p.stem for p in sorted(CONFIGS.glob("*.yaml"))]
 
 
-def data_roots(scannet_root: Path, tum_root: Path) -> dict[str, str | None]:
+def data_roots(scannet_root: Path, tum_root: Path, ade20k_root: Path) -> dict[str, str | None]:
     return {
+        "ade20k": str(ade20k_root),  # written by the tests (conftest), so always there
         "synthetic": None,
         "scannet": str(scannet_root),
         "replica": str(SHARED_DATA / "replica_office0_nvblox" / "replica"),
@@ -83,11 +84,13 @@ def reads_data_files(path: str, node) -> bool:
 def test_compose_and_instantiate(group, option, request):
     """Every option composes everywhere; without ../shared/data only the nodes that read its files are not built."""
     have_shared = SHARED_DATA.exists()
+    ade20k = request.getfixturevalue("ade20k_root")
     if have_shared:
-        roots = data_roots(request.getfixturevalue("scannet_root"), request.getfixturevalue("tum_root"))
+        roots = data_roots(request.getfixturevalue("scannet_root"), request.getfixturevalue("tum_root"), ade20k)
     else:  # composing reads no data: any root will do, and what would read it is not built
         roots = {k: (None if v is None else str(SHARED_DATA / "absent" / k))
-                 for k, v in data_roots(SHARED_DATA, SHARED_DATA).items()}
+                 for k, v in data_roots(SHARED_DATA, SHARED_DATA, ade20k).items() if k != "ade20k"}
+        roots["ade20k"] = str(ade20k)
     primary = next(p for p in PRIMARY if group.split("/")[0] in defaults_groups(p))
     overrides = [f"{group}={option}"]
     data_option = option if group == "data" else "synthetic"
@@ -99,7 +102,7 @@ def test_compose_and_instantiate(group, option, request):
         overrides.append(SYNTHETIC_OVERRIDE)
     cfg = compose_with(primary, overrides)
     assert OmegaConf.to_container(cfg, resolve=False)
-    skip_data = not have_shared and roots[data_option] is not None
+    skip_data = not have_shared and roots[data_option] is not None and data_option != "ade20k"
     built = skipped = 0
     for path, node in buildable_nodes(cfg):
         if node.get("accelerator") in ("gpu", "cuda") and not torch.cuda.is_available():

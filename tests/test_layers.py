@@ -14,7 +14,7 @@ from conftest import REPO
 
 SRC = REPO / "src" / "semmap"
 CONFIGS = REPO / "configs"
-BOTTOM = {"types", "errors", "classes", "geometry", "utils", "formats", "observation", "__init__"}
+BOTTOM = {"types", "errors", "classes", "class_sets", "geometry", "utils", "formats", "observation", "__init__"}
 MIDDLE = {"data", "models", "refine", "tracking", "mapping", "neural", "evaluation", "export"}
 ABOVE_MIDDLE = {"labels", "pipeline"}  # labels: models + refine; pipeline: mapping + evaluation
 UPPER = {"tuning", "lit"}  # tuning drives the map pipeline

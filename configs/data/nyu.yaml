@@ -13,3 +13,4 @@ dataset:
   every_n: ${data.every_n}
   image_size: ${data.image_size}
   label_offset: ${data.label_offset}
+  classes: ${classes.name}   # classes=nyu40: the 40 NYU classes natively; scannet20 (the default): mapped to 20

@@ -1,6 +1,6 @@
 # @package _global_
 # python evaluate.py task=export_onnx ckpt_path=CKPT [data=<real frames>] output_dir=DIR
-# Writes DIR/model.onnx (input rgbd (B,4,H,W) normalised, output logits (B,21,H,W); batch, height and width
+# Writes DIR/model.onnx (input rgbd (B,4,H,W) normalised, output logits (B,K,H,W), K the class ids of the checkpoint's class set; batch, height and width
 # dynamic) and DIR/report.json with onnx_max_abs_diff and onnx_argmax_agreement against PyTorch.
 ckpt_path: null
 task:

@@ -46,9 +46,10 @@ def nyu40_to_class_lut(size: int = 256) -> np.ndarray:
     return lut
 
 
-def colorize(label: np.ndarray | torch.Tensor) -> np.ndarray:
-    """Class ids (H,W) -> uint8 colour image (H,W,3) in the class colours; ids above 20 are an error."""
+def colorize(label: np.ndarray | torch.Tensor, palette: np.ndarray = PALETTE) -> np.ndarray:
+    """Class ids (H,W) -> uint8 colour image (H,W,3) in the class colours (palette (K,3): another class set's);
+    ids outside 0..K-1 are an error."""
     label = label.cpu().numpy() if isinstance(label, torch.Tensor) else np.asarray(label)
-    if label.size and (label.min() < 0 or label.max() >= NUM_CLASSES):
-        raise ValueError(f"class ids must be in 0..{NUM_CLASSES - 1}, got {label.min()}..{label.max()}")
-    return PALETTE[label]
+    if label.size and (label.min() < 0 or label.max() >= len(palette)):
+        raise ValueError(f"class ids must be in 0..{len(palette) - 1}, got {label.min()}..{label.max()}")
+    return palette[label]

@@ -84,7 +84,7 @@ def test_a_failed_export_leaves_no_file(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_export_task_refuses_a_checkpoint_of_another_class_count(tmp_path):
+def test_export_task_refuses_a_checkpoint_that_records_no_class_set_for_its_count(tmp_path):
     from semmap.errors import DataError
     from semmap.models import save_segmenter
     from semmap.tasks import export_onnx
@@ -92,7 +92,7 @@ def test_export_task_refuses_a_checkpoint_of_another_class_count(tmp_path):
 
     path = save_segmenter(mobilenet_rgbd(width_mult=0.25, num_classes=14), tmp_path / "c14.ckpt", max_depth=10.0)
     cfg = compose_cfg("evaluate", ["task=export_onnx", f"ckpt_path={path}", "task.frames=0"], tmp_path)
-    with pytest.raises(DataError, match="c14.ckpt: is a model with num_classes=14, expected 21"):
+    with pytest.raises(DataError, match="c14.ckpt: is a model of 14 classes that records no class set"):
         export_onnx.run(cfg, tmp_path)
     assert not (tmp_path / "model.onnx").exists()
 

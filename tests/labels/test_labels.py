@@ -187,7 +187,7 @@ def test_the_segmenter_config_builds_the_source(ckpt, tmp_path):
 
 def test_segmenter_labels_refuse_a_checkpoint_of_another_class_count(tmp_path):
     path = save_segmenter(mobilenet_rgbd(width_mult=0.25, num_classes=10), tmp_path / "c10.ckpt", max_depth=8.0)
-    with pytest.raises(DataError, match=r"c10.ckpt: is a model with num_classes=10, expected 21"):
+    with pytest.raises(DataError, match=r"c10.ckpt: is a model of 10 classes that records no class set"):
         SegmenterLabels(str(path))
 
 

@@ -188,7 +188,7 @@ def test_a_key_without_a_rule_is_found():
 # values a config leaves to the user (???), or that a task or group option needs
 REQUIRED = {"data.root": "/data/set", "est": "est.txt", "ref": "ref.txt", "ckpt_path": "model.ckpt",
             "ckpt_paths": ["a.ckpt"], "reports": ["a/report.json"], "labels.path": "labels", "poses.path": "poses.txt",
-            "labels.ckpt_path": "model.ckpt", "task.runs": ["runs/0"]}
+            "labels.ckpt_path": "model.ckpt", "task.runs": ["runs/0"], "classes.path": "classes.tsv"}
 
 
 @pytest.mark.parametrize("primary, overrides", COMPOSITIONS, ids=IDS)
@@ -196,7 +196,9 @@ def test_every_shipped_config_passes_its_rules(primary, overrides, tmp_path):
     if "trainer=gpu" in overrides and not torch.cuda.is_available():
         pytest.skip("trainer=gpu needs a GPU")
     cfg = compose_with(primary, [*overrides, f"output_dir={tmp_path}"])
-    for key, value in REQUIRED.items():
+    (tmp_path / "classes.tsv").write_text("1\tshelf\t1\t2\t3\n")  # classes=file counts the classes of its file
+    required = {**REQUIRED, "classes.path": str(tmp_path / "classes.tsv")}
+    for key, value in required.items():
         parent, _, name = key.rpartition(".")
         node = OmegaConf.select(cfg, parent) if parent else cfg
         if node is not None and name in node.keys() and (OmegaConf.is_missing(node, name) or node[name] in (None, [])):

@@ -229,13 +229,15 @@ def test_resuming_another_architecture_is_a_clear_error(tmp_path):
         check_resume(tmp_path / "absent.ckpt", mobilenet_rgbd(width_mult=0.5))
 
 
-def test_module_refuses_another_class_count():
+def test_module_refuses_a_class_count_other_than_its_class_sets():
     from semmap.lit.segmentation import SegmentationModule
 
-    with pytest.raises(ConfigError, match="num_classes must be 21"):
+    with pytest.raises(ConfigError, match="num_classes=14, but the class set scannet20 has 21 ids"):
         SegmentationModule(mobilenet_rgbd(num_classes=14), torch.optim.Adam, num_classes=14)
     with pytest.raises(ConfigError, match="predicts 14 classes"):
         SegmentationModule(mobilenet_rgbd(num_classes=14), torch.optim.Adam)
+    module = SegmentationModule(mobilenet_rgbd(num_classes=41), torch.optim.Adam, num_classes=41, classes="nyu40")
+    assert module.classes.names[22] == "ceiling" and module.checkpoint_meta()["classes"]["name"] == "nyu40"
 
 
 @pytest.mark.slow
@@ -335,7 +337,7 @@ def test_poly_scheduler_without_max_steps_is_a_config_error():
 @pytest.mark.parametrize("override, message", [
     ("model.in_channels=5", "model.in_channels=5: must be one of 3, 4 (RGB or RGB-D)"),
     ("model.width_mult=-1", "model.width_mult=-1: must be a number > 0"),
-    ("num_classes=1", "num_classes=1: must be 21 (the 20 ScanNet classes + unlabelled)")])
+    ("num_classes=1", "num_classes=1: must be an integer >= 2 (class ids of the class set, unlabelled (0) included)")])
 def test_bad_model_settings_are_one_line_errors(tmp_path, override, message, synthetic):
     result = run_cli("train.py", [*SMALL, override, f"output_dir={tmp_path / 'o'}"], timeout=300)
     assert result.returncode == 2, result.stderr[-2000:]

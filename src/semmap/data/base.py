@@ -193,6 +193,15 @@ class RGBDDataset(Dataset):
         return [i for i, r in enumerate(self.records) if r.scene == scene]
 
 
+def frame_source(dataset, index: int) -> str:
+    """The file a frame came from (its depth image where known), for error messages."""
+    records = getattr(dataset, "records", None)
+    record = records[index] if records is not None else None
+    if record is not None and record.files:
+        return str(record.files.get("depth") or next(iter(record.files.values())))
+    return f"frame {index}"
+
+
 def subsample(items: list, every_n: int) -> list:
     return items[:: check_every_n(every_n)]
 

@@ -10,9 +10,9 @@ from torch import Tensor
 from torch.utils.data import DataLoader, Dataset
 
 from semmap.classes import NUM_CLASSES
-from semmap.data.base import RGBDDataset, read_scene_list
+from semmap.data.base import RGBDDataset, frame_source, read_scene_list
 from semmap.data.transforms import TrainAugment, normalize_rgbd
-from semmap.errors import ConfigError
+from semmap.errors import ConfigError, DataError
 
 log = logging.getLogger(__name__)
 
@@ -94,13 +94,14 @@ class RGBDDataModule(L.LightningDataModule):
                  test_fraction: float = 0.2, batch_size: int = 8, eval_batch_size: int = 1, num_workers: int = 0,
                  crop_size=(224, 224), scale_area=(0.25, 1.0), flip: bool = True, max_depth: float = 10.0,
                  train_samples_per_epoch: int | None = None, cache_frames: bool = False, split_group: int = 1,
-                 eval_every_n: int = 1, augment: bool = True):
+                 eval_every_n: int = 1, augment: bool = True, num_classes: int = NUM_CLASSES):
         super().__init__()
         self.dataset = dataset
         self.max_depth = float(max_depth)
         self.batch_size, self.eval_batch_size, self.num_workers = batch_size, eval_batch_size, num_workers
         # augment=False: whole training frames as they are (debug=overfit: the same batches every time)
         self.augment = TrainAugment(crop_size, scale_area, flip, max_depth) if augment else None
+        self.num_classes = int(num_classes)
         self.train_samples_per_epoch = train_samples_per_epoch
         self.cache_frames = bool(cache_frames)
         self._train_view: SegmentationView | None = None
@@ -130,17 +131,23 @@ class RGBDDataModule(L.LightningDataModule):
         return self.dataset.select_scenes(self.splits[split])
 
     def class_counts(self) -> torch.Tensor:
-        """(21,) int64 pixel count per class over the training split (computed once, at native size)."""
+        """(num_classes,) int64 pixel count per class over the training split (computed once, at native size)."""
         if self._class_counts is None:
-            counts = torch.zeros(NUM_CLASSES, dtype=torch.int64)
-            for frame in self.frames("train"):
-                if frame.label is not None:
-                    counts += torch.bincount(frame.label.reshape(-1), minlength=NUM_CLASSES)[:NUM_CLASSES]
+            k = self.num_classes
+            counts = torch.zeros(k, dtype=torch.int64)
+            train = self.frames("train")
+            for i, frame in enumerate(train):
+                if frame.label is None:
+                    continue
+                if int(frame.label.max()) >= k:
+                    raise DataError(frame_source(train, i), f"label value {int(frame.label.max())} is not a class id "
+                                                            f"of the class set (0..{k - 1}): choose its classes=")
+                counts += torch.bincount(frame.label.reshape(-1), minlength=k)
             self._class_counts = counts
         return self._class_counts
 
     def class_frequencies(self) -> torch.Tensor:
-        """(21,) fraction of labelled training pixels per class; index 0 (unlabelled) is 0."""
+        """(num_classes,) fraction of labelled training pixels per class; index 0 (unlabelled) is 0."""
         counts = self.class_counts().double()
         counts[0] = 0
         total = counts.sum()

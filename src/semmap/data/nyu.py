@@ -7,7 +7,7 @@ import numpy as np
 
 from semmap.classes import nyu40_to_class_lut
 from semmap.data.base import FrameRecord, RGBDDataset, intrinsics_setting, make_frame, natural_key, subsample
-from semmap.errors import DataError
+from semmap.errors import ConfigError, DataError
 from semmap.types import Intrinsics
 from semmap.utils.io import read_image_size, read_label_png, read_rgb, read_uint16_png, require_dir
 
@@ -17,7 +17,8 @@ IGNORE = 255
 
 
 class NYUDataset(RGBDDataset):
-    """Labelled NYUv2 frames; 40-class labels are mapped to the 20 classes through their nyu40 ids.
+    """Labelled NYUv2 frames, labelled in the class set `classes`: scannet20 (the 40 classes mapped to the 20
+    through their nyu40 ids) or nyu40 (the NYU ids themselves, 1..40).
 
     label_offset: stored value + offset = nyu40 id (1 for files holding 0..39; 0 for files holding 1..40).
     """
@@ -26,7 +27,11 @@ class NYUDataset(RGBDDataset):
     has_labels = True
 
     def __init__(self, root, scenes=None, every_n: int = 1, image_size=None, depth_scale: float = 5000.0,
-                 label_offset: int = 1, intrinsics=None):
+                 label_offset: int = 1, intrinsics=None, classes: str = "scannet20"):
+        if classes not in ("scannet20", "nyu40"):
+            raise ConfigError(f"NYUv2 is labelled in nyu40 (natively) or scannet20 (mapped); classes={classes} is "
+                              "neither")
+        self.classes = classes
         self.root = require_dir(root, "NYU root")
         self.depth_scale = float(depth_scale)
         self.label_offset = int(label_offset)
@@ -54,7 +59,7 @@ class NYUDataset(RGBDDataset):
         nyu40 = np.where(raw == IGNORE, 0, raw + self.label_offset)
         if nyu40.max() > 40:
             raise DataError(record.files["label"], f"label value {raw[raw != IGNORE].max()} is not a nyu40 class")
-        label = nyu40_to_class_lut()[nyu40]
+        label = nyu40 if self.classes == "nyu40" else nyu40_to_class_lut()[nyu40]
         fx, fy, cx, cy = self.camera
         K = Intrinsics(fx, fy, cx, cy, rgb.shape[1], rgb.shape[0])
         return make_frame(rgb, depth.astype(np.float32) / self.depth_scale, K, record, label)

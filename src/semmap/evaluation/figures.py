@@ -24,8 +24,8 @@ def save_figure(fig, path: str | Path, dpi: int = 100) -> Path:
     return path
 
 
-def class_legend(fig, classes) -> None:
-    handles = [Patch(color=PALETTE[c] / 255.0, label=CLASS_NAMES[c]) for c in classes]
+def class_legend(fig, classes, names=CLASS_NAMES, palette=PALETTE) -> None:
+    handles = [Patch(color=palette[c] / 255.0, label=names[c]) for c in classes]
     if handles:
         fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 7), fontsize=8, frameon=False)
 

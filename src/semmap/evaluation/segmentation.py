@@ -19,8 +19,9 @@ def by_class_name(values: Tensor, names=CLASS_NAMES, skip=(UNLABELLED,)) -> dict
             for i, v in enumerate(values.tolist()) if i not in skip}
 
 
-def summary_block(cm: Tensor) -> dict:
-    """The JSON block of a report: overall_acc, mean_class_acc, miou, class_acc and class_iou by class name."""
+def summary_block(cm: Tensor, names=CLASS_NAMES) -> dict:
+    """The JSON block of a report: overall_acc, mean_class_acc, miou, class_acc and class_iou by class name
+    (names: the class set's, one per row of cm)."""
     m = metrics_from_confusion(cm)
     return {"overall_acc": m["overall_acc"], "mean_class_acc": m["mean_class_acc"], "miou": m["miou"],
-            "class_acc": by_class_name(m["class_acc"]), "class_iou": by_class_name(m["class_iou"])}
+            "class_acc": by_class_name(m["class_acc"], names), "class_iou": by_class_name(m["class_iou"], names)}

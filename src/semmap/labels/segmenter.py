@@ -17,10 +17,12 @@ import torch
 from torch import Tensor, nn
 from tqdm import tqdm
 
+from semmap.class_sets import mapping
 from semmap.classes import NUM_CLASSES
+from semmap.data.base import frame_source
 from semmap.data.transforms import normalize_rgbd
 from semmap.errors import ConfigError, DataError
-from semmap.models.checkpoint import checkpoint_of, load_segmenter
+from semmap.models.checkpoint import checkpoint_classes, checkpoint_of, load_segmenter
 from semmap.models.inference import predict_logits, predict_logits_and_features
 from semmap.types import LabelPrediction, RGBDFrame
 
@@ -74,15 +76,6 @@ def segment_frame(net: nn.Module, frame: RGBDFrame, *, max_depth: float, device:
     return Segmentation(frame, probs, None if feats is None else feats[0].cpu().contiguous(), ms)
 
 
-def frame_source(dataset, index: int) -> str:
-    """The file a frame came from (its depth image where known), for error messages."""
-    records = getattr(dataset, "records", None)
-    record = records[index] if records is not None else None
-    if record is not None and record.files:
-        return str(record.files.get("depth") or next(iter(record.files.values())))
-    return f"frame {index}"
-
-
 def segment(net: nn.Module, dataset, indices: Sequence[int] | None = None, *, max_depth: float,
             device: str | torch.device = "cpu", features: bool = False, progress: bool = False,
             desc: str = "segmenting") -> Iterator[Segmentation]:
@@ -101,6 +94,18 @@ def segment(net: nn.Module, dataset, indices: Sequence[int] | None = None, *, ma
         result = segment_frame(net, frame, max_depth=max_depth, device=device, features=features)
         result.index = i
         yield result
+
+
+def mapped_probabilities(probs: Tensor, lut: Tensor, num_classes: int) -> Tensor:
+    """(C,H,W) probabilities of one class set -> (num_classes,H,W) of another through lut (C,): each class's mass
+    goes to the class it maps to; mass mapped to 0 (no counterpart) is dropped and the rest renormalised (a pixel
+    whose classes all lack one keeps a uniform vector over 1..num_classes-1)."""
+    out = torch.zeros(num_classes, *probs.shape[1:], dtype=probs.dtype).index_add_(0, lut.to(probs.device), probs)
+    out[0] = 0
+    total = out.sum(0, keepdim=True)
+    uniform = torch.full_like(out, 1.0 / (num_classes - 1))
+    uniform[0] = 0
+    return torch.where(total > 0, out / total.clamp_min(1e-12), uniform)
 
 
 class SegmenterLabels:
@@ -126,8 +131,11 @@ class SegmenterLabels:
         self.last_ms = {"net": 0.0, "crf": 0.0}
         if threads:
             torch.set_num_threads(int(threads))
+        self.lut = None
         if ckpt_path:
-            net, self.meta = load_segmenter(ckpt_path, num_classes=NUM_CLASSES)
+            net, self.meta = load_segmenter(ckpt_path)
+            # maps are of ScanNet's 20 classes: a checkpoint of another set needs a known mapping (nyu40)
+            self.lut = mapping(checkpoint_classes(self.meta).name, "scannet20")
             self.net = prepare_net(net, self.device)
             log.info("segmenter %s (%s), CRF iterations %d", ckpt_path, self.meta.get("arch"), self.iterations)
 
@@ -148,7 +156,7 @@ class SegmenterLabels:
     def __call__(self, frame: RGBDFrame) -> LabelPrediction:
         self.check()
         result = segment_frame(self.net, frame, max_depth=self.max_depth, device=self.device, features=self.features)
-        probs = result.probs
+        probs = result.probs if self.lut is None else mapped_probabilities(result.probs, self.lut, NUM_CLASSES)
         crf_ms = 0.0
         if self.refine is not None:
             start = time.perf_counter()

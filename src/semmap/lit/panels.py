@@ -6,7 +6,7 @@ import matplotlib
 import numpy as np
 from torch import Tensor
 
-from semmap.classes import colorize
+from semmap.classes import PALETTE, colorize
 
 
 def depth_colours(depth: Tensor, max_depth: float) -> np.ndarray:
@@ -17,10 +17,11 @@ def depth_colours(depth: Tensor, max_depth: float) -> np.ndarray:
     return (rgb * 255).astype(np.uint8)
 
 
-def panel_row(rgb: Tensor, depth: Tensor, label: Tensor, pred: Tensor, max_depth: float, stride: int = 2) -> np.ndarray:
+def panel_row(rgb: Tensor, depth: Tensor, label: Tensor, pred: Tensor, max_depth: float, stride: int = 2,
+              palette: np.ndarray = PALETTE) -> np.ndarray:
     """rgb (3,H,W) [0,1], depth (1,H,W), label and pred (H,W) -> (H/stride, 4W/stride, 3) uint8."""
     tiles = [(rgb.detach().cpu().permute(1, 2, 0).clamp(0, 1).numpy() * 255).astype(np.uint8),
-             depth_colours(depth[0], max_depth), colorize(label), colorize(pred)]
+             depth_colours(depth[0], max_depth), colorize(label, palette), colorize(pred, palette)]
     return np.concatenate([t[::stride, ::stride] for t in tiles], axis=1)
 
 

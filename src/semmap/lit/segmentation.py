@@ -11,7 +11,8 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 from torchmetrics.classification import MulticlassConfusionMatrix
 
-from semmap.classes import CLASS_NAMES, NUM_CLASSES, UNLABELLED
+from semmap.class_sets import class_set
+from semmap.classes import NUM_CLASSES, UNLABELLED
 from semmap.errors import ConfigError
 from semmap.evaluation.segmentation import metrics_from_confusion
 from semmap.lit.losses import inverse_frequency_weights, weighted_cross_entropy
@@ -37,10 +38,13 @@ class SegmentationModule(L.LightningModule):
     def __init__(self, net: nn.Module, optimizer: Callable, scheduler: Callable | None = None, *,
                  num_classes: int = NUM_CLASSES, max_depth: float = 10.0, image_size=None, aux_weight: float = 0.4,
                  scheduler_interval: str = "step", class_weighting: bool = True, log_images: int = 4,
-                 channels_last: bool = True, class_weight_power: float = 1.0):
+                 channels_last: bool = True, class_weight_power: float = 1.0, classes: str = "scannet20",
+                 classes_path: str | None = None):
         super().__init__()
-        if num_classes != NUM_CLASSES:
-            raise ConfigError(f"num_classes must be {NUM_CLASSES} (the 20 ScanNet classes + unlabelled), got {num_classes}")
+        self.classes = class_set(classes, classes_path)
+        if num_classes != self.classes.num_classes:
+            raise ConfigError(f"num_classes={num_classes}, but the class set {self.classes.name} has "
+                              f"{self.classes.num_classes} ids (unlabelled included)")
         if getattr(net, "num_classes", num_classes) != num_classes:
             raise ConfigError(f"the model predicts {net.num_classes} classes but num_classes is {num_classes}")
         image_size = None if image_size is None else [int(v) for v in image_size]
@@ -68,7 +72,7 @@ class SegmentationModule(L.LightningModule):
             weights = inverse_frequency_weights(datamodule.class_frequencies(),
                                                 power=self.hparams.class_weight_power)
             self.class_weights.copy_(weights.to(self.class_weights.device))
-            log.info("class weights: %s", {CLASS_NAMES[i]: round(float(w), 3)
+            log.info("class weights: %s", {self.classes.names[i]: round(float(w), 3)
                                            for i, w in enumerate(weights) if w > 0})
 
     # -- training ------------------------------------------------------------------------------
@@ -103,7 +107,8 @@ class SegmentationModule(L.LightningModule):
                  on_step=False, on_epoch=True, sync_dist=True, batch_size=label.shape[0])
         if batch_idx < self.hparams.log_images and self.trainer.is_global_zero and "rgb" in batch:
             self._panels.append(panel_row(batch["rgb"][0], batch["depth"][0], label[0], pred[0],
-                                          self.hparams.max_depth, stride=max(1, label.shape[-1] // 320)))
+                                          self.hparams.max_depth, stride=max(1, label.shape[-1] // 320),
+                                          palette=self.classes.palette))
 
     def _eval_epoch_end(self, confusion: MulticlassConfusionMatrix, prefix: str) -> None:
         cm = confusion.compute().cpu()
@@ -111,10 +116,10 @@ class SegmentationModule(L.LightningModule):
         metrics = metrics_from_confusion(cm)
         for key in ("overall_acc", "mean_class_acc", "miou"):
             self.log(f"{prefix}/{key}", metrics[key], prog_bar=key == "mean_class_acc")
-        for i in range(1, NUM_CLASSES):
+        for i in range(1, self.classes.num_classes):
             for key, values in (("acc", metrics["class_acc"]), ("iou", metrics["class_iou"])):
                 if not torch.isnan(values[i]):
-                    self.log(f"{prefix}/{key}/{CLASS_NAMES[i]}", float(values[i]))
+                    self.log(f"{prefix}/{key}/{self.classes.names[i]}", float(values[i]))
         self.last_metrics[prefix] = {"confusion": cm, "global_step": int(self.global_step), **metrics}
         if self._panels and self.trainer.is_global_zero:
             writer = image_writer(self.loggers)
@@ -156,7 +161,7 @@ class SegmentationModule(L.LightningModule):
             extra["splits"] = {k: list(v) for k, v in datamodule.splits.items()}
             extra["dataset"] = getattr(datamodule.dataset, "name", None)
         return segmenter_meta(self.net, max_depth=self.hparams.max_depth, image_size=self.hparams.image_size,
-                              prefix="net.", **extra)
+                              prefix="net.", classes=self.classes.record(), **extra)
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         checkpoint[META_KEY] = self.checkpoint_meta()

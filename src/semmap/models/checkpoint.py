@@ -37,6 +37,16 @@ def segmenter_meta(net: nn.Module, *, max_depth: float, image_size=None, prefix:
             **extra}
 
 
+def checkpoint_classes(meta: dict):
+    """The ClassSet the checkpoint's network predicts (semmap.class_sets; scannet20 for older checkpoints)."""
+    from semmap.class_sets import recorded_class_set
+
+    try:
+        return recorded_class_set(meta.get("classes"), int(meta.get("num_classes", 21)))
+    except ValueError as error:
+        raise DataError(meta.get("path", "the checkpoint"), f"is {error}") from None
+
+
 def build_from_meta(meta: dict, path: str | Path = "<checkpoint>") -> nn.Module:
     """Call the builder named in the metadata; only the builders of semmap.models.builders are accepted."""
     builder = str(meta.get("builder", ""))
@@ -95,6 +105,7 @@ def load_segmenter(path: str | Path, map_location="cpu", *, num_classes: int | N
                               "the training that wrote it diverged")
     setattr(net, SOURCE_ATTR, str(path))
     meta["epoch"], meta["global_step"] = checkpoint.get("epoch"), checkpoint.get("global_step")
+    meta.setdefault("path", str(path))
     return net.eval().to(map_location if isinstance(map_location, (str, torch.device)) else "cpu"), meta
 
 

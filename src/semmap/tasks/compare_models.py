@@ -12,13 +12,12 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
-from semmap.classes import NUM_CLASSES
 from semmap.errors import ConfigError, DataError
 from semmap.evaluation.figures import plt, save_figure
 from semmap.evaluation.report import html_figure, html_page, html_paragraph, html_table, markdown_table, num, pct
 from semmap.evaluation.segmentation import summary_block
 from semmap.models.checkpoint import load_segmenter
-from semmap.tasks.segmentation import evaluate_frames, model_label, model_size, select_split
+from semmap.tasks.segmentation import data_classes, evaluate_frames, model_label, model_size, select_split
 from semmap.utils.io import write_json_atomic, write_text_atomic
 
 HEADERS = ["Model name", "Pixel Acc.(%)", "Mean IoU(%)", "Mean class acc.(%)", "time(ms)", "size(MB)", "params(M)"]
@@ -55,21 +54,25 @@ def check_same_split(metas: list[dict], paths: list, split: str | None) -> None:
 def run(cfg: DictConfig, output_dir: Path) -> dict:
     paths = list(cfg.ckpt_paths)  # one or more, as many as task.names: semmap.tasks.settings
     names = list(cfg.task.get("names") or [])
-    models = [load_segmenter(p, num_classes=NUM_CLASSES) for p in paths]  # fail early on a bad file
+    models = [load_segmenter(p) for p in paths]  # fail early on a bad file
+    luts = [data_classes(cfg, meta)[1] for _, meta in models]  # ... and on one of another class set
+    classes = data_classes(cfg, models[0][1])[0]
     check_same_split([meta for _, meta in models], paths, cfg.task.get("split"))
     dataset, scenes = select_split(instantiate(cfg.data.dataset), models[0][1], cfg.task.get("split"), paths[0])
     torch.set_num_threads(int(cfg.task.get("threads") or torch.get_num_threads()))
     rows = []
     for i, (path, (net, meta)) in enumerate(zip(paths, models)):
-        evaluation = evaluate_frames(net, dataset, max_depth=meta["max_depth"], device=cfg.get("device", "cpu"))
-        block = summary_block(evaluation.confusion)
+        evaluation = evaluate_frames(net, dataset, max_depth=meta["max_depth"], device=cfg.get("device", "cpu"),
+                                     num_classes=classes.num_classes, lut=luts[i])
+        block = summary_block(evaluation.confusion, classes.names)
         params, mb = model_size(net)
         rows.append({"name": names[i] if names else model_label(meta), "checkpoint": str(path), "arch": meta["arch"],
                      "pixel_acc": block["overall_acc"], "miou": block["miou"],
                      "mean_class_acc": block["mean_class_acc"], "ms_per_image": evaluation.ms_per_frame,
                      "size_mb": mb, "params": params, "class_iou": block["class_iou"]})
         del net
-    report = {"data": cfg.data.name, "split": cfg.task.get("split"), "scenes": scenes, "frames": len(dataset),
+    report = {"data": cfg.data.name, "classes": classes.name, "split": cfg.task.get("split"), "scenes": scenes,
+              "frames": len(dataset),
               "image_size": [dataset[0].height, dataset[0].width], "threads": torch.get_num_threads(),
               "models": rows}
     figure = comparison_figure(rows, output_dir / "comparison.png").name

@@ -7,6 +7,7 @@ from typing import Callable
 
 from torch import Tensor
 
+from semmap.classes import CLASS_NAMES, PALETTE
 from semmap.evaluation.overlays import segmentation_examples
 from semmap.evaluation.report import pct
 from semmap.evaluation.segmentation import summary_block
@@ -15,9 +16,9 @@ from semmap.refine.upsample import labels
 BLOCK_KEYS = ("overall_acc", "mean_class_acc", "miou", "class_acc", "class_iou")
 
 
-def crf_blocks(network: Tensor, refined: Tensor) -> dict:
+def crf_blocks(network: Tensor, refined: Tensor, names=CLASS_NAMES) -> dict:
     """{'pre_crf': ..., 'post_crf': ...} from the confusion matrices of the network's and the refined labels."""
-    return {name: {k: v for k, v in summary_block(cm).items() if k in BLOCK_KEYS}
+    return {name: {k: v for k, v in summary_block(cm, names).items() if k in BLOCK_KEYS}
             for name, cm in (("pre_crf", network), ("post_crf", refined))}
 
 
@@ -30,15 +31,18 @@ def table1(columns: list[tuple[str, dict]]) -> tuple[list[str], list[list[str]]]
     return headers, rows
 
 
-def crf_examples_figure(examples: list[dict], refiners: dict[str, Callable], path: str | Path) -> Path:
+def crf_examples_figure(examples: list[dict], refiners: dict[str, Callable], path: str | Path, names=CLASS_NAMES,
+                        palette=PALETTE, lut: Tensor | None = None) -> Path:
     """Like the paper's Fig. 1: frame, ground truth, pre-CRF, then the CRF-processed labels of each refiner.
 
-    examples: [{'title', 'rgb' (H,W,3) uint8, 'label' (H,W), 'probs' (21,H,W)}]; refiners: {'CRF I=3': refine, ...}.
+    examples: [{'title', 'rgb' (H,W,3) uint8, 'label' (H,W), 'probs' (C,H,W)}]; refiners: {'CRF I=3': refine, ...};
+    lut (C,): the network's class ids to the data's (names, palette), when they differ.
     """
+    to_data = (lambda x: x) if lut is None else (lambda x: lut[x])  # noqa: E731
     rows = []
     for ex in examples:
-        preds = {"pre-CRF": labels(ex["probs"]).numpy()}
+        preds = {"pre-CRF": to_data(labels(ex["probs"])).numpy()}
         for name, refine in refiners.items():
-            preds[name] = labels(refine(ex["probs"], ex["rgb"])).numpy()
+            preds[name] = to_data(labels(refine(ex["probs"], ex["rgb"]))).numpy()
         rows.append({"title": ex["title"], "rgb": ex["rgb"], "label": ex["label"], "preds": preds})
-    return segmentation_examples(rows, path)
+    return segmentation_examples(rows, path, names, palette)

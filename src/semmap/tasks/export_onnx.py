@@ -11,11 +11,10 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
-from semmap.classes import NUM_CLASSES
 from semmap.data.transforms import normalize_rgbd
 from semmap.errors import ConfigError, DataError
 from semmap.export.onnx import compare, dynamic_dims, export_onnx, ort_session
-from semmap.models.checkpoint import load_segmenter
+from semmap.models.checkpoint import checkpoint_classes, load_segmenter
 from semmap.models.inference import Predictor, check_input
 from semmap.utils.io import atomic_path, write_json_atomic
 
@@ -64,7 +63,8 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
         raise ConfigError("ckpt_path must be set: python evaluate.py task=export_onnx ckpt_path=CKPT output_dir=DIR")
     if cfg.task.reference not in ("float64", "float32"):
         raise ConfigError(f"task.reference must be float64 or float32, got {cfg.task.reference!r}")
-    net, meta = load_segmenter(cfg.ckpt_path, num_classes=NUM_CLASSES)  # NaN/inf weights: DataError(ckpt_path)
+    net, meta = load_segmenter(cfg.ckpt_path)  # NaN/inf weights: DataError(ckpt_path)
+    classes = checkpoint_classes(meta)  # one output channel per class of the checkpoint's set
     predictor = Predictor(net).eval()
     h, w = (int(v) for v in cfg.task.trace_size)
     path = output_dir / "model.onnx"
@@ -95,7 +95,8 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
               "float32_argmax_agreement": min(c["float32"]["argmax_agreement"] for c in checks.values()),
               "thresholds": {"max_abs_diff": float(cfg.task.max_abs_diff),
                              "min_argmax_agreement": float(cfg.task.min_argmax_agreement)},
-              "dims": dims, "opset": int(cfg.task.opset), "file_mb": file_mb,
+              "dims": dims, "opset": int(cfg.task.opset), "file_mb": file_mb, "classes": classes.name,
+              "output_channels": classes.num_classes, "class_names": list(classes.names),
               "data": cfg.data.name, **checks}
     write_json_atomic(output_dir / "report.json", report)
     print(f"{path}: against {report['reference']}: max |logit diff| {worst:.2e}, argmax agreement "

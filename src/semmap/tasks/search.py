@@ -32,7 +32,10 @@ def loguniform(bounds, seed, trial, name: str) -> float:
 
 
 def register_resolvers() -> None:
+    from semmap.class_sets import num_classes_of
+
     OmegaConf.register_new_resolver("semmap.loguniform", loguniform, replace=True)
+    OmegaConf.register_new_resolver("semmap.num_classes", num_classes_of, replace=True)
 
 
 def read_trials(sweep_dir: Path, metric: str) -> list[dict]:

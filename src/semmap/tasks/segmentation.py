@@ -18,6 +18,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig
 from torch import Tensor, nn
 
+from semmap.class_sets import class_set, mapping
 from semmap.classes import CLASS_NAMES, NUM_CLASSES
 from semmap.data.base import RGBDDataset
 from semmap.errors import ConfigError, DataError, SemmapError
@@ -26,7 +27,7 @@ from semmap.evaluation.overlays import segmentation_examples, to_uint8
 from semmap.evaluation.report import html_figure, html_page, html_paragraph, html_table, markdown_table, num, pct
 from semmap.evaluation.segmentation import confusion_matrix, summary_block
 from semmap.labels.segmenter import frame_source, segment
-from semmap.models.checkpoint import load_segmenter
+from semmap.models.checkpoint import checkpoint_classes, load_segmenter
 from semmap.refine import FastDenseCRF, PyDenseCRF
 from semmap.tasks.crf_report import crf_blocks, crf_examples_figure, table1
 from semmap.tasks.splits import split_dataset
@@ -64,25 +65,31 @@ class FrameEvaluation:
 
 
 def evaluate_frames(net: nn.Module, dataset: RGBDDataset, *, max_depth: float, refine: Refine | None = None,
-                    device: str | torch.device = "cpu", examples: int = 0, progress: bool = True) -> FrameEvaluation:
+                    device: str | torch.device = "cpu", examples: int = 0, progress: bool = True,
+                    num_classes: int = NUM_CLASSES, lut: Tensor | None = None) -> FrameEvaluation:
     """Run the network on every labelled frame; accumulate confusion matrices before and after `refine`.
 
     For each frame (semmap.labels.segmenter.segment): rgbd = normalize_rgbd(rgb, depth, max_depth); logits =
     predict_logits (bilinear to the frame); probs = softmax; labels = argmax over 1..20 (predicted_labels). With
     `refine`, probs_refined = refine(probs on CPU, rgb uint8) are scored too. `examples` frames, evenly spaced,
-    are kept for figures.
+    are kept for figures. The data's labels are ids 0..num_classes-1; lut maps the network's class ids onto them
+    when the checkpoint predicts another class set (semmap.class_sets.mapping).
     """
     n = len(dataset)
-    result = FrameEvaluation(torch.zeros(NUM_CLASSES, NUM_CLASSES, dtype=torch.int64),
-                             torch.zeros(NUM_CLASSES, NUM_CLASSES, dtype=torch.int64) if refine else None)
+    k = int(num_classes)
+    to_data = (lambda x: x) if lut is None else (lambda x: lut[x])  # noqa: E731
+    result = FrameEvaluation(torch.zeros(k, k, dtype=torch.int64), torch.zeros(k, k, dtype=torch.int64) if refine else None)
     keep = {round(i * (n - 1) / max(examples - 1, 1)) for i in range(examples)} if examples and n else set()
     for segmented in segment(net, dataset, max_depth=max_depth, device=device, progress=progress):
         i, frame, probs = segmented.index, segmented.frame, segmented.probs
         if frame.label is None:
             raise DataError(frame_source(dataset, i), "has no labels: task=segmentation needs labelled frames")
+        if int(frame.label.max()) >= k:
+            raise DataError(frame_source(dataset, i), f"label value {int(frame.label.max())} is not a class id of "
+                                                      f"the class set (0..{k - 1}): choose the data's classes=")
         result.ms_net.append(segmented.ms)
-        pred = predicted_labels(probs, dim=0)
-        result.confusion += confusion_matrix(pred, frame.label)
+        pred = to_data(predicted_labels(probs, dim=0))
+        result.confusion += confusion_matrix(pred, frame.label, k)
         preds = {"network": pred}
         if refine is not None:
             rgb8 = to_uint8(frame.rgb)
@@ -92,8 +99,8 @@ def evaluate_frames(net: nn.Module, dataset: RGBDDataset, *, max_depth: float, r
             except SemmapError as error:  # say which frame (NaN logits never get here: segment blames the checkpoint)
                 raise SemmapError(f"{frame_source(dataset, i)}: {error}") from None
             result.ms_refine.append(1000 * (time.perf_counter() - start))
-            preds["refined"] = predicted_labels(refined, dim=0)
-            result.refined += confusion_matrix(preds["refined"], frame.label)
+            preds["refined"] = to_data(predicted_labels(refined, dim=0))
+            result.refined += confusion_matrix(preds["refined"], frame.label, k)
         if i in keep:
             result.examples.append({"title": f"{frame.scene} / {frame.frame_id}", "rgb": to_uint8(frame.rgb),
                                     "label": frame.label.numpy(), "preds": {k: v.numpy() for k, v in preds.items()}})
@@ -133,34 +140,35 @@ def model_label(meta: dict) -> str:
     return " ".join(bits)
 
 
-def segmentation_report(evaluation: FrameEvaluation, net: nn.Module, meta: dict, **extra) -> dict:
+def segmentation_report(evaluation: FrameEvaluation, net: nn.Module, meta: dict, names=CLASS_NAMES, **extra) -> dict:
     """report.json's content: the network's metrics and the run's facts; with a refiner (the dense CRF) also
-    the pre_crf and post_crf blocks (overall_acc, mean_class_acc, miou, class_acc, class_iou)."""
+    the pre_crf and post_crf blocks (overall_acc, mean_class_acc, miou, class_acc, class_iou); per class by the
+    data's class names."""
     params, mb = model_size(net)
-    report = {**extra, "arch": meta["arch"], "model": model_label(meta), **summary_block(evaluation.confusion),
+    report = {**extra, "arch": meta["arch"], "model": model_label(meta), **summary_block(evaluation.confusion, names),
               "frames": evaluation.frames, "ms_per_frame": evaluation.ms_per_frame, "params": params, "model_mb": mb}
     if evaluation.refined is not None:
-        report.update(crf_blocks(evaluation.confusion, evaluation.refined))
+        report.update(crf_blocks(evaluation.confusion, evaluation.refined, names))
         report["refine_ms_per_frame"] = evaluation.refine_ms_per_frame
     return report
 
 
-def confusion_record(evaluation: FrameEvaluation) -> dict:
+def confusion_record(evaluation: FrameEvaluation, names=CLASS_NAMES) -> dict:
     """confusion.json: pixel counts, rows = true class, columns = predicted, class 0 (unlabelled) rows not counted;
     `refined` is the same after the refinement step (the dense CRF) when there is one."""
-    record = {"classes": list(CLASS_NAMES), "rows": "true class", "columns": "predicted class",
+    record = {"classes": list(names), "rows": "true class", "columns": "predicted class",
               "network": evaluation.confusion.tolist()}
     if evaluation.refined is not None:
         record["refined"] = evaluation.refined.tolist()
     return record
 
 
-def write_pages(report: dict, output_dir: Path, figure: str | None) -> None:
+def write_pages(report: dict, output_dir: Path, figure: str | None, names=CLASS_NAMES) -> None:
     headline = ["overall accuracy", "mean class accuracy", "mIoU", "frames", "ms / frame", "params", "MB"]
     values = [pct(report["overall_acc"]), pct(report["mean_class_acc"]), pct(report["miou"]), report["frames"],
               num(report["ms_per_frame"]), f"{report['params'] / 1e6:.2f}M", num(report["model_mb"])]
     classes = [[name, pct(report["class_acc"][name]), pct(report["class_iou"][name])]
-               for name in CLASS_NAMES[1:] if report["class_acc"].get(name) is not None
+               for name in names[1:] if report["class_acc"].get(name) is not None
                or report["class_iou"].get(name) is not None]
     title = f"Segmentation: {report['model']} on {report.get('data', '?')}"
     what = (f"checkpoint {report.get('checkpoint')}; {report['frames']} frames of "
@@ -194,8 +202,17 @@ def build_refine(cfg: DictConfig) -> Refine | None:
     return instantiate(spec) if spec else None
 
 
+def data_classes(cfg: DictConfig, meta: dict):
+    """(the data's class set, lut from the checkpoint's class ids to it or None): a checkpoint of another set is
+    refused in one line unless a mapping between the sets is known (nyu40 -> scannet20)."""
+    classes = class_set(cfg.classes.name, cfg.classes.get("path"))
+    lut = mapping(checkpoint_classes(meta).name, classes.name)
+    return classes, lut
+
+
 def run(cfg: DictConfig, output_dir: Path) -> dict:
-    net, meta = load_segmenter(cfg.ckpt_path, num_classes=NUM_CLASSES)
+    net, meta = load_segmenter(cfg.ckpt_path)
+    classes, lut = data_classes(cfg, meta)
     dataset, scenes = select_split(instantiate(cfg.data.dataset), meta, cfg.task.get("split"), cfg.ckpt_path)
     if not dataset.has_labels:
         raise ConfigError(f"data={cfg.data.name} has no labels; task=segmentation needs a labelled dataset")
@@ -207,27 +224,31 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     torch.set_num_threads(int(cfg.task.get("threads") or torch.get_num_threads()))
     refine = build_refine(cfg)
     evaluation = evaluate_frames(net, dataset, max_depth=meta["max_depth"], refine=refine,
-                                 device=cfg.get("device", "cpu"), examples=int(cfg.task.examples))
-    report = segmentation_report(evaluation, net, meta, checkpoint=str(cfg.ckpt_path), data=cfg.data.name,
+                                 device=cfg.get("device", "cpu"), examples=int(cfg.task.examples),
+                                 num_classes=classes.num_classes, lut=lut)
+    report = segmentation_report(evaluation, net, meta, classes.names, checkpoint=str(cfg.ckpt_path),
+                                 data=cfg.data.name, classes=classes.name,
+                                 checkpoint_classes=checkpoint_classes(meta).name,
                                  split=cfg.task.get("split"), scenes=scenes,
                                  image_size=[dataset[0].height, dataset[0].width])
     figure = None
     if evaluation.examples:
-        figure = segmentation_examples(evaluation.examples, output_dir / "examples.png").name
+        figure = segmentation_examples(evaluation.examples, output_dir / "examples.png", classes.names,
+                                       classes.palette).name
         report["examples"] = figure
     if evaluation.refined is not None and isinstance(refine, (FastDenseCRF, PyDenseCRF)):
         report["crf"] = f"{type(refine).__name__}, I={refine.iterations}"
         if evaluation.examples:
             refiners = {f"CRF I={i}": instantiate(cfg.task.refine, iterations=i) for i in (3, 5)}
-            report["crf_examples"] = crf_examples_figure(evaluation.examples, refiners,
-                                                         output_dir / "crf_examples.png").name
-    write_json_atomic(output_dir / "confusion.json", confusion_record(evaluation))
+            report["crf_examples"] = crf_examples_figure(evaluation.examples, refiners, output_dir / "crf_examples.png",
+                                                         classes.names, classes.palette, lut).name
+    write_json_atomic(output_dir / "confusion.json", confusion_record(evaluation, classes.names))
     report["confusion"] = "confusion.json"
     report["confusion_figure"] = confusion_figure(
-        evaluation.confusion.numpy(), output_dir / "confusion.png",
+        evaluation.confusion.numpy(), output_dir / "confusion.png", classes.names,
         title=f"{report['model']}: where each class's pixels went (%)").name
     write_json_atomic(output_dir / "report.json", report)
-    write_pages(report, output_dir, figure)
+    write_pages(report, output_dir, figure, classes.names)
     print(f"{report['model']}: overall acc {pct(report['overall_acc'])}%  mean class acc "
           f"{pct(report['mean_class_acc'])}%  mIoU {pct(report['miou'])}%  ({report['frames']} frames, "
           f"{num(report['ms_per_frame'])} ms/frame)")

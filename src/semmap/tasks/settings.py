@@ -44,7 +44,7 @@ accuracy_frames = integer(1, null=True, note="frames per scene; null = all of th
 max_range = one_of(choice(-1.0), positive, note="metres; -1 = no limit")
 device = Device()
 crf_device = Device(names=("cpu", "auto"))
-classes = choice(21, note="the 20 ScanNet classes + unlabelled")
+classes = integer(2, note="class ids of the class set, unlabelled (0) included")
 
 # the keys instantiate reads, wherever they are
 SPECIAL = {"_target_": text(kind="a class or function path, e.g. pkg.module.Name"), "_partial_": Bool(),
@@ -211,6 +211,9 @@ RULES: dict[str, Rule] = {
     "logger.*": Section(null=True), "logger.*.save_dir": path(), "logger.*.name": text(),
     "logger.*.version": one_of(integer(0), text()), "logger.*.default_hp_metric": Bool(),
     "extras": Section(), "extras.print_config": Bool(),
+    "classes.name": choice("scannet20", "nyu40", "ade20k", "file"), "classes.path": path(null=True),
+    "classes.num_classes": classes, "module.classes": text(), "module.classes_path": path(null=True),
+    "datamodule.num_classes": classes, "data.dataset.classes": text(),
     "optimized_metric": text(null=True, note="a report key such as val/mean_class_acc"),
     "callbacks": Section(null=True), "callbacks.*": Section(null=True),
     "callbacks.*.dirpath": path(null=True), "callbacks.*.filename": text(), "callbacks.*.monitor": text(null=True),
@@ -258,6 +261,7 @@ CONTEXT: dict[tuple[str, str], dict[str, Rule]] = {
                                         "task.rows": integer(1, null=True, note="rows per table; null = all")},
     ("labels.name", "segmenter"): {"labels.ckpt_path": path(required=needs("labels=segmenter"))},
     ("labels.name", "files"): {"labels.path": path(required=needs("labels=files"))},
+    ("classes.name", "file"): {"classes.path": path(required=needs("classes=file"))},
     ("poses.name", "file"): {"poses.path": path(required=needs("poses=file"))},
 }
 

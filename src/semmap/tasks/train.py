@@ -139,7 +139,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     }
     for split in ("val", "test"):
         if split in module.last_metrics:
-            report[split] = summary_block(module.last_metrics[split]["confusion"])
+            report[split] = summary_block(module.last_metrics[split]["confusion"], module.classes.names)
     if "val" in module.last_metrics:  # the latest validation during fit: of the weights at that step
         val_step = module.last_metrics["val"]["global_step"]
         report["val_weights"] = "last" if val_step == trainer.global_step else f"step {val_step}"
