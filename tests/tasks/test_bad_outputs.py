@@ -88,7 +88,7 @@ def test_non_finite_logits_are_the_checkpoints_fault_not_a_frames(task, checkpoi
 def test_a_10_class_checkpoint_under_maps_names_the_checkpoint(checkpoints, tmp_path):
     out = tmp_path / "out"
     result = run_main("evaluate.py", [*TASKS["maps"], f"ckpt_path={checkpoints['c10']}", f"output_dir={out}"])
-    line = assert_user_error(result, f"{checkpoints['c10']}: is a model with num_classes=10, expected 21")
+    line = assert_user_error(result, f"{checkpoints['c10']}: is a model of 10 classes that records no class set")
     assert SCENE not in line
     assert_no_result(out)
 

@@ -82,13 +82,17 @@ def to_octomap(vm: VoxelMap):
     return tree
 
 
+def write_tree(path: str | Path, write, suffix: str) -> Path:
+    """A pyoctomap tree's writer (tree.writeBinary for .bt, tree.write for .ot) onto path, atomically."""
+    with atomic_path(path) as tmp:
+        if not write(str(tmp)):
+            raise DataError(path, f"pyoctomap could not write the {suffix} file")
+    return Path(path)
+
+
 def write_bt(path: str | Path, vm: VoxelMap) -> Path:
     """The occupancy as an OctoMap binary tree (.bt: free / occupied per leaf, pruned), written by pyoctomap."""
-    tree = to_octomap(vm)
-    with atomic_path(path) as tmp:
-        if not tree.writeBinary(str(tmp)):
-            raise DataError(path, "pyoctomap could not write the .bt file")
-    return Path(path)
+    return write_tree(path, to_octomap(vm).writeBinary, ".bt")
 
 
 def to_color_octomap(vm: VoxelMap):
@@ -108,11 +112,7 @@ def to_color_octomap(vm: VoxelMap):
 
 def write_ot(path: str | Path, vm: VoxelMap) -> Path:
     """The semantic map as an OctoMap ColorOcTree file (.ot, full log-odds and a class colour per occupied voxel)."""
-    tree = to_color_octomap(vm)
-    with atomic_path(path) as tmp:
-        if not tree.write(str(tmp)):
-            raise DataError(path, "pyoctomap could not write the .ot file")
-    return Path(path)
+    return write_tree(path, to_color_octomap(vm).write, ".ot")
 
 
 def read_ot(path: str | Path):
