@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from semmap.classes import CLASS_NAMES, PALETTE, nyu40_to_class_lut
+from semmap.classes import CLASS_NAMES, PALETTE, colorize, nyu40_to_class_lut
 from semmap.errors import ConfigError, DataError
 from semmap.utils.io import read_text
 
@@ -73,11 +73,7 @@ class ClassSet:
 
     def colorize(self, label) -> np.ndarray:
         """Class ids (H,W) -> (H,W,3) uint8 in this set's colours; ids outside the set are an error."""
-        label = label.cpu().numpy() if isinstance(label, torch.Tensor) else np.asarray(label)
-        if label.size and (label.min() < 0 or label.max() >= self.num_classes):
-            raise ValueError(f"class ids must be in 0..{self.num_classes - 1} ({self.name}), "
-                             f"got {label.min()}..{label.max()}")
-        return self.palette[label]
+        return colorize(label, self.palette)
 
     def record(self) -> dict:
         """What a checkpoint keeps of it."""

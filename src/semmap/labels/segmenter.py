@@ -17,7 +17,7 @@ import torch
 from torch import Tensor, nn
 from tqdm import tqdm
 
-from semmap.class_sets import mapping
+from semmap.class_sets import SCANNET20, mapping
 from semmap.classes import NUM_CLASSES
 from semmap.data.base import frame_source
 from semmap.data.transforms import normalize_rgbd
@@ -102,10 +102,10 @@ def mapped_probabilities(probs: Tensor, lut: Tensor, num_classes: int) -> Tensor
     whose classes all lack one keeps a uniform vector over 1..num_classes-1)."""
     out = torch.zeros(num_classes, *probs.shape[1:], dtype=probs.dtype).index_add_(0, lut.to(probs.device), probs)
     out[0] = 0
-    total = out.sum(0, keepdim=True)
-    uniform = torch.full_like(out, 1.0 / (num_classes - 1))
-    uniform[0] = 0
-    return torch.where(total > 0, out / total.clamp_min(1e-12), uniform)
+    total = out.sum(0)
+    out /= total.clamp_min(1e-12)
+    out[1:, total <= 0] = 1.0 / (num_classes - 1)
+    return out
 
 
 class SegmenterLabels:
@@ -135,7 +135,7 @@ class SegmenterLabels:
         if ckpt_path:
             net, self.meta = load_segmenter(ckpt_path)
             # maps are of ScanNet's 20 classes: a checkpoint of another set needs a known mapping (nyu40)
-            self.lut = mapping(checkpoint_classes(self.meta).name, "scannet20")
+            self.lut = mapping(checkpoint_classes(self.meta).name, SCANNET20.name)
             self.net = prepare_net(net, self.device)
             log.info("segmenter %s (%s), CRF iterations %d", ckpt_path, self.meta.get("arch"), self.iterations)
 

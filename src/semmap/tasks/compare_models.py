@@ -55,8 +55,8 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     paths = list(cfg.ckpt_paths)  # one or more, as many as task.names: semmap.tasks.settings
     names = list(cfg.task.get("names") or [])
     models = [load_segmenter(p) for p in paths]  # fail early on a bad file
-    luts = [data_classes(cfg, meta)[1] for _, meta in models]  # ... and on one of another class set
-    classes = data_classes(cfg, models[0][1])[0]
+    sets = [data_classes(cfg, meta) for _, meta in models]  # ... and on one of another class set
+    classes, luts = sets[0][0], [lut for _, lut in sets]
     check_same_split([meta for _, meta in models], paths, cfg.task.get("split"))
     dataset, scenes = select_split(instantiate(cfg.data.dataset), models[0][1], cfg.task.get("split"), paths[0])
     torch.set_num_threads(int(cfg.task.get("threads") or torch.get_num_threads()))

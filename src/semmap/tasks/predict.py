@@ -124,8 +124,8 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     ms: list[float] = []
     for i in tqdm(range(len(frames)), desc="predicting", unit="frame", disable=None if cfg.task.progress else True):
         record = frames.records[i]
-        if all(p.exists() for p in prediction_paths(output_dir, record.scene, record.frame_id, probs_too,
-                                                    overlays).values()):
+        paths = prediction_paths(output_dir, record.scene, record.frame_id, probs_too, overlays)
+        if all(p.exists() for p in paths.values()):
             skipped += 1  # written by an earlier run of the same settings (each file is complete or absent)
             continue
         frame = frames[i]
@@ -135,7 +135,6 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
         ms.append(1000 * (time.perf_counter() - start))
         label = predicted_labels(pred.probs, dim=0).numpy()
         label[~pred.labelled.numpy()] = 0
-        paths = prediction_paths(output_dir, frame.scene, frame.frame_id, probs_too, overlays)
         write_label_png(paths["png"], label)
         if probs_too:
             write_npy(paths["npy"], pred.probs.numpy().astype(np.float32))

@@ -3,7 +3,6 @@ report.json a single run over all those scenes writes: the same keys, 2D scores 
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 from omegaconf import DictConfig
@@ -66,9 +65,8 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     write_json_atomic(output_dir / "report.json", report)
     write_report(report, output_dir)
     for key, b in report["methods"].items():
-        held = b["heldout"]["overall_acc"]
         print(f"{key:>14s}: acc {fmt(b['overall_acc'])}  mIoU {fmt(b['miou'])}  held-out acc "
-              f"{fmt(None if held is None or math.isnan(held) else held)}")
+              f"{fmt(b['heldout']['overall_acc'])}")
     print(f"{len(report['scenes'])} scenes of {len(runs)} runs: {output_dir / 'report.json'}")
     return report
 
