@@ -14,8 +14,9 @@ from semmap.tuning.density import density, fit_density
 from semmap.tuning.pareto import pareto_front, realtime
 from semmap.tuning.polynomial import FitError, fit_polynomial, full_terms, rmse
 from semmap.tuning.space import (MIN_AREA, Setting, accuracy_setting, candidate_settings, cells, check_setting,
-                                 parse_shard, shard_indices, timing_setting)
-from semmap.tuning.timing import CRF_TERMS, TimingSample, fit_timing, min_timing_samples, net_terms
+                                 parse_shard, shard_indices, timing_iterations, timing_setting)
+from semmap.tuning.timing import (CRF_TERMS, TimingSample, fit_timing, is_heldout, min_timing_samples,
+                                  net_terms)
 
 
 def test_polynomial_fit_recovers_a_known_polynomial_from_noisy_samples():
@@ -68,12 +69,13 @@ def test_polynomial_fit_refuses_too_few_or_degenerate_samples():
     fit_polynomial(x, y, y, net_terms([0.5, 1.0]), "w", "rc")  # w^i, i <= 1: fine
 
 
-def timing_samples(n, widths, net, crf, noise=0.0, seed=0):
+def timing_samples(n, widths, net, crf, noise=0.0, seed=0, slowdown=0.0):
     rng = np.random.default_rng(seed)
     out = []
     for k in range(n):
         s = timing_setting(k, n, widths, 3)
-        out.append(TimingSample(s, net(s.w, s.rc) + rng.normal(0, noise), crf(s.I, s.rc) + rng.normal(0, noise), 3))
+        net_ms = net(s.w, s.rc) * (1 + slowdown * (s.I > 0)) + rng.normal(0, noise)
+        out.append(TimingSample(s, net_ms, crf(s.I, s.rc) + rng.normal(0, noise) if s.I else 0.0, 3))
     return out
 
 
@@ -93,15 +95,37 @@ def test_timing_models_recover_known_times_and_the_crf_is_zero_without_iteration
     for name in ("net", "crf"):
         block = report[name]
         assert block["rmse_ms"] == pytest.approx(0.3, abs=0.25)  # the noise, measured on held-out samples
-        assert block["samples"]["heldout"] == 10 and block["samples"]["fit"] == 30
+        crf_only = name == "crf"  # the CRF model is fitted and checked on the samples with I >= 1
+        held = [s for k, s in enumerate(samples) if is_heldout(k, 2) and (s.setting.I > 0 or not crf_only)]
+        fit = [s for k, s in enumerate(samples) if not is_heldout(k, 2) and (s.setting.I > 0 or not crf_only)]
+        assert (block["samples"]["heldout"], block["samples"]["fit"]) == (len(held), len(fit))
+        assert (len(held), len(fit)) == ((8, 26) if crf_only else (10, 30))
         lo, hi = block["range_ms"]
         assert lo < hi
     assert len(report["net"]["coef"]) == 6 and len(report["crf"]["coef"]) == 9
+    assert report["net"]["crf_slowdown"] == pytest.approx(0.0, abs=0.02)
     # one width: the network is a quadratic in rc alone
     one = timing_samples(20, [1.0], net, crf)
     model1, report1 = fit_timing(one, [1.0])
     assert list(report1["net"]["coef"]) == ["1", "rc", "rc^2"]
     assert float(model1.net_ms(1.0, 0.6)[0]) == pytest.approx(net(1.0, 0.6), abs=1e-6)
+
+
+def test_the_crfs_slowdown_of_the_network_is_recovered_and_predicted_only_where_a_crf_runs():
+    widths = [0.5, 1.0]
+    net = lambda w, rc: 5 + 40 * w * rc ** 2 + 10 * rc  # noqa: E731
+    crf = lambda i, rc: 20 * rc ** 2 + 30 * i * rc ** 2 + 2 * i  # noqa: E731
+    samples = timing_samples(40, widths, net, crf, noise=0.1, slowdown=0.07)
+    model, report = fit_timing(samples, widths)
+    assert report["net"]["crf_slowdown"] == pytest.approx(0.07, abs=0.01)
+    alone, with_crf = model.predict([Setting(1.0, 0.9, 1.0, 1, 0), Setting(1.0, 0.9, 1.0, 1, 3)])
+    assert alone == pytest.approx(net(1.0, 0.9), abs=0.3)
+    assert with_crf == pytest.approx(1.07 * net(1.0, 0.9) + crf(3, 0.9), abs=0.6)
+    # the held-out error is the noise once the slowdown is modelled (a model without it would err by ~7%)
+    assert report["net"]["rmse_ms"] < 0.3
+    # held out: both widths, and I = 0 among the others (5 rounds of 20: five of the six I)
+    held = [s.setting for k, s in enumerate(samples) if is_heldout(k, 2)]
+    assert {s.w for s in held} == set(widths) and 0 in {s.I for s in held} and len({s.I for s in held}) == 5
 
 
 def test_fewer_timing_samples_than_terms_are_refused():
@@ -202,7 +226,11 @@ def test_sampling_space_and_shards():
         assert (s.w, s.I) == cells(widths)[k % 12]
         t = timing_setting(k, 200, widths, 7)
         check_setting(t)
-        assert 1 <= t.I <= 5 and t.I == 1 + (k // 2) % 5 and t.w == widths[k % 2]
+        assert t.w == widths[k % 2] and t.I == timing_iterations(k, 2)
+    # every I (0 included: the network alone) equally often among the timing samples of each width
+    for w in widths:
+        its = [timing_setting(k, 240, widths, 7).I for k in range(240) if widths[k % 2] == w]
+        assert [its.count(i) for i in range(6)] == [20] * 6
     assert accuracy_setting(5, widths, 7) == accuracy_setting(5, widths, 7)  # any shard draws the same setting
     # timing samples span r * c evenly for each width: one per stratum
     for w in widths:

@@ -280,8 +280,8 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     widths = sorted(paths)
     if shard[1] == 1 and int(t.timing_samples) < min_timing_samples(widths):
         raise ConfigError(f"tune.timing_samples={t.timing_samples}: the timing fit needs at least "
-                          f"{min_timing_samples(widths)} (as many as its polynomial terms, besides every 4th sample "
-                          "held out to measure its error)")
+                          f"{min_timing_samples(widths)} (its polynomial terms and the CRF's slowdown of the network, "
+                          "besides every 4th round held out to measure its error)")
     dataset = instantiate(cfg.data.dataset)
     if not dataset.has_labels:
         raise ConfigError(f"data={cfg.data.name} has no ground-truth labels: task=tune scores settings against them")

@@ -74,7 +74,8 @@ def timing_figure(samples, model, path: Path) -> Path:
             measured = [s.net_ms if name == "net" else s.crf_ms for s in part]
             w = np.array([s.setting.w if name == "net" else s.setting.I for s in part], dtype=float)
             rc = np.array([s.setting.rc for s in part])
-            predicted = model.net_ms(w, rc) if name == "net" else model.crf_ms(w, rc)
+            I = np.array([s.setting.I for s in part])  # noqa: E741
+            predicted = model.net_ms(w, rc, I) if name == "net" else model.crf_ms(w, rc)
             ax.scatter(measured, predicted, marker=marker, label=label, s=20)
         lims = ax.get_xlim()
         ax.plot(lims, lims, color="0.5", lw=1)

@@ -91,7 +91,9 @@ def sections(report: dict) -> list[tuple[str, str, tuple]]:
     return [
         ("Timing model (the paper's Table 2)", f"Measured on this machine ({report['device']}, CRF backend "
          f"{report['crf_backend']}), the median of {report['samples']['timing_frames']} new frames per setting. "
-         f"Network: {report['timing_fit']['net']['basis']}. CRF: {report['timing_fit']['crf']['basis']}.",
+         f"Network: {report['timing_fit']['net']['basis']}; crf_slowdown "
+         f"{100 * report['timing_fit']['net'].get('crf_slowdown', 0.0):+.1f}%. "
+         f"CRF: {report['timing_fit']['crf']['basis']}.",
          timing_rows(report)),
         ("Accuracy model (the paper's Fig. 4)", f"{report['samples']['accuracy']} settings, each scored on "
          f"{report['samples']['frames_per_sample']} random frames of {', '.join(report['scenes'])}: the single-view "

@@ -69,16 +69,25 @@ def accuracy_setting(index: int, widths: list[float], seed: int) -> Setting:
     return Setting(w, r, c, 1, i)
 
 
+def timing_iterations(index: int, widths_count: int) -> int:
+    """The CRF iterations of timing sample `index`: 0..5 in turn for each width, the cycle shifted by one every
+    full round so that every I (0 included: the network alone, without a CRF between its calls) also falls among
+    the held-out samples (every 4th)."""
+    k = int(index) // max(1, int(widths_count))
+    return (k + k // len(ITERATIONS)) % len(ITERATIONS)
+
+
 def timing_setting(index: int, count: int, widths: list[float], seed: int) -> Setting:
-    """Timing sample `index` of `count`: w in turn, I in turn over 1..5 (at I = 0 there is no CRF and its time is
-    0 by definition), r * c stratified over [MIN_AREA, 1] (one of `count` strata, in random order, so every width
-    spans the range the models are used on), then r uniform where c = rc / r stays in the space."""
+    """Timing sample `index` of `count`: w in turn, I in turn over 0..5 (timing_iterations; at I = 0 there is no
+    CRF and its time is 0 by definition, and the network runs without a CRF between its calls, which makes it
+    faster), r * c stratified over [MIN_AREA, 1] (one of `count` strata, in random order, so every width spans the
+    range the models are used on), then r uniform where c = rc / r stays in the space."""
     rng = sample_rng(seed, index, "timing")
     stratum = int(sample_rng(seed, 0, "timing strata").permutation(int(count))[index])
     rc = MIN_AREA + (1.0 - MIN_AREA) * (stratum + float(rng.uniform())) / int(count)
     r = float(rng.uniform(max(MIN_AREA, rc), min(1.0, rc / MIN_AREA)))
     w = float(sorted(widths)[index % len(widths)])
-    return Setting(w, r, min(1.0, rc / r), 1, 1 + (index // len(widths)) % 5)
+    return Setting(w, r, min(1.0, rc / r), 1, timing_iterations(index, len(widths)))
 
 
 def candidate_settings(count: int, widths: list[float], max_skip: int, seed: int) -> list[Setting]:
