@@ -103,6 +103,32 @@ def test_pspnet_trains_on_ade20k_classes_and_exports_a_channel_per_class(tmp_pat
     assert wrong.code == 2 and "predicts the ade20k classes but the data is labelled in scannet20" in wrong.stderr
     assert not (tmp_path / "wrong" / "report.json").exists()
 
+    # per-frame predictions in ADE20K's ids (the data's set, classes=ade20k), the network's argmax on each frame
+    pred = tmp_path / "pred"
+    result = run_main("evaluate.py", ["task=predict", f"ckpt_path={ckpt}", "data=ade20k", f"data.root={root}",
+                                      "classes=ade20k", "task.split=test", "task.probs=true", "task.progress=false",
+                                      "crf.iterations=0", f"output_dir={pred}"])
+    assert result.code == 0, result.stderr[-3000:]
+    manifest = json.loads((pred / "predict.json").read_text())
+    assert manifest["classes"] == "ade20k" and manifest["num_classes"] == 151
+    from semmap.data.ade20k import ADE20KDataset
+    from semmap.labels.segmenter import segment_frame
+
+    frames = ADE20KDataset(root, scenes=["validation"])
+    assert len(frames) == 2
+    for i in range(len(frames)):
+        frame, record = frames[i], frames.records[i]
+        label = cv2.imread(str(pred / record.scene / f"{record.frame_id}.png"), cv2.IMREAD_UNCHANGED)
+        probs = np.load(pred / record.scene / f"{record.frame_id}.npy")
+        assert probs.shape == (151, *label.shape) and label.min() >= 1 and label.max() <= 150
+        expected = segment_frame(net, frame, max_depth=meta["max_depth"]).probs.argmax(0).numpy()
+        assert (label == expected).all() and (label == probs.argmax(0)).all()
+        assert (pred / "overlays" / record.scene / f"{record.frame_id}.jpg").stat().st_size > 300
+    # without classes=ade20k the data's set is scannet20, which no mapping reaches from ADE20K: one line
+    wrong = run_main("evaluate.py", ["task=predict", f"ckpt_path={ckpt}", "data=ade20k", f"data.root={root}",
+                                     f"output_dir={tmp_path / 'wrong_pred'}"])
+    assert wrong.code == 2 and "predicts the ade20k classes but the data is labelled in scannet20" in wrong.stderr
+
     onnx = tmp_path / "onnx"
     result = run_main("evaluate.py", ["task=export_onnx", f"ckpt_path={ckpt}", "data=frames",
                                       f"data.root={seven_scenes.root}", "task.frames=1",

@@ -17,7 +17,7 @@ import torch
 from torch import Tensor, nn
 from tqdm import tqdm
 
-from semmap.class_sets import SCANNET20, mapping
+from semmap.class_sets import SCANNET20, class_set, mapping
 from semmap.classes import NUM_CLASSES
 from semmap.data.base import frame_source
 from semmap.data.transforms import normalize_rgbd
@@ -116,12 +116,15 @@ class SegmenterLabels:
     features: also return the network's penultimate-layer features (F,H,W) float32 at the same grid
     (semmap.models.inference.predict_logits_and_features), which the neural mapper reads; else None.
     last_ms: {'net', 'crf'} milliseconds of the last call's network and CRF (0 without one).
+    classes (classes_path for classes=file): the class set the probabilities are given in, scannet20 by default
+    (the maps' set); a checkpoint of another set is mapped when a mapping is known (nyu40 -> scannet20), else refused.
     """
 
     name = "segmenter"
 
     def __init__(self, ckpt_path: str | None, refine: Callable | None = None, iterations: int = 0,
-                 device: str = "cpu", threads: int | None = None, features: bool = False):
+                 device: str = "cpu", threads: int | None = None, features: bool = False,
+                 classes: str = SCANNET20.name, classes_path: str | None = None):
         self.ckpt_path = ckpt_path
         self.device = torch.device("cuda" if device == "cuda" and torch.cuda.is_available() else "cpu")
         self.refine = refine if int(iterations) > 0 else None
@@ -132,10 +135,11 @@ class SegmenterLabels:
         if threads:
             torch.set_num_threads(int(threads))
         self.lut = None
+        self.classes = SCANNET20 if classes == SCANNET20.name else class_set(classes, classes_path)
         if ckpt_path:
             net, self.meta = load_segmenter(ckpt_path)
-            # maps are of ScanNet's 20 classes: a checkpoint of another set needs a known mapping (nyu40)
-            self.lut = mapping(checkpoint_classes(self.meta).name, SCANNET20.name)
+            # a checkpoint of another set than the one asked for needs a known mapping (nyu40 -> scannet20)
+            self.lut = mapping(checkpoint_classes(self.meta).name, self.classes.name)
             self.net = prepare_net(net, self.device)
             log.info("segmenter %s (%s), CRF iterations %d", ckpt_path, self.meta.get("arch"), self.iterations)
 
@@ -156,7 +160,8 @@ class SegmenterLabels:
     def __call__(self, frame: RGBDFrame) -> LabelPrediction:
         self.check()
         result = segment_frame(self.net, frame, max_depth=self.max_depth, device=self.device, features=self.features)
-        probs = result.probs if self.lut is None else mapped_probabilities(result.probs, self.lut, NUM_CLASSES)
+        probs = result.probs if self.lut is None else mapped_probabilities(result.probs, self.lut,
+                                                                                 self.classes.num_classes)
         crf_ms = 0.0
         if self.refine is not None:
             start = time.perf_counter()

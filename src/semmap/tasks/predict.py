@@ -25,7 +25,6 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig
 from tqdm import tqdm
 
-from semmap.classes import NUM_CLASSES
 from semmap.errors import ConfigError, DataError
 from semmap.evaluation.overlays import overlay, to_uint8
 from semmap.mapping.frames import prediction_grid
@@ -68,9 +67,9 @@ def write_npy(path: Path, array: np.ndarray) -> Path:
     return path
 
 
-def write_overlay(path: Path, rgb: np.ndarray, label: np.ndarray) -> Path:
+def write_overlay(path: Path, rgb: np.ndarray, label: np.ndarray, palette: np.ndarray) -> Path:
     with atomic_path(path) as tmp:
-        ok, data = cv2.imencode(".jpg", cv2.cvtColor(overlay(rgb, label), cv2.COLOR_RGB2BGR),
+        ok, data = cv2.imencode(".jpg", cv2.cvtColor(overlay(rgb, label, palette=palette), cv2.COLOR_RGB2BGR),
                                 [cv2.IMWRITE_JPEG_QUALITY, 90])
         if not ok:
             raise DataError(path, "could not encode the overlay")
@@ -85,7 +84,8 @@ def manifest_of(cfg: DictConfig, source) -> dict:
             "crf": type(source.refine).__name__ if source.refine is not None else None,
             "grid": {"crop": float(cfg.map.crop), "rescale": float(cfg.map.rescale)}, "data": str(cfg.data.name),
             "image_size": None if cfg.data.get("image_size") is None else list(cfg.data.image_size),
-            "probs": bool(cfg.task.probs), "classes": NUM_CLASSES}
+            "probs": bool(cfg.task.probs), "classes": source.classes.name,
+            "num_classes": source.classes.num_classes}
 
 
 def check_resume(output_dir: Path, manifest: dict) -> bool:
@@ -106,9 +106,10 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     output_dir = Path(output_dir)
     if cfg.task.get("threads"):
         torch.set_num_threads(int(cfg.task.threads))
-    source = instantiate(cfg.labels.source)
-    if not hasattr(source, "refine"):
+    if cfg.labels.get("name") != "segmenter":
         raise ConfigError("task=predict runs the segmenter: use labels=segmenter (its default) with ckpt_path=CKPT")
+    # predictions in the data's class set (classes=...), the checkpoint's mapped to it where a mapping is known
+    source = instantiate(cfg.labels.source, classes=str(cfg.classes.name), classes_path=cfg.classes.get("path"))
     source.check()
     dataset = instantiate(cfg.data.dataset)
     scenes = choose_scenes(cfg.task, dataset, source)
@@ -139,7 +140,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
         if probs_too:
             write_npy(paths["npy"], pred.probs.numpy().astype(np.float32))
         if overlays:
-            write_overlay(paths["overlay"], to_uint8(grid.rgb), label)
+            write_overlay(paths["overlay"], to_uint8(grid.rgb), label, source.classes.palette)
         written += 1
     report = {"frames": len(frames), "written": written, "skipped": skipped, "resumed": resumed, "scenes": scenes,
               "ms_per_frame": float(np.median(ms)) if ms else None, **manifest,
