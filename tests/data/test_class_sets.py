@@ -129,6 +129,24 @@ def test_pspnet_trains_on_ade20k_classes_and_exports_a_channel_per_class(tmp_pat
                                      f"output_dir={tmp_path / 'wrong_pred'}"])
     assert wrong.code == 2 and "predicts the ade20k classes but the data is labelled in scannet20" in wrong.stderr
 
+    # the paper's Table I on the ADE20K layout: the MobileNetV2-PSPNet beside PSPNet-50, on the same frames
+    r50 = tmp_path / "r50"
+    result = run_main("train.py", ["experiment=pspnet50_ade20k", f"data.root={root}", "datamodule.crop_size=[48,48]",
+                                   "datamodule.num_workers=0", "datamodule.batch_size=2", "trainer.max_steps=1",
+                                   "trainer.val_check_interval=1", "trainer.enable_progress_bar=false",
+                                   "logger=csv", f"output_dir={r50}"])
+    assert result.code == 0, result.stderr[-3000:]
+    table = tmp_path / "table"
+    result = run_main("evaluate.py", ["task=compare_models", f"ckpt_paths=[{ckpt},{r50 / 'checkpoints' / 'last.ckpt'}]",
+                                      "data=ade20k", f"data.root={root}", "classes=ade20k", "task.split=test",
+                                      f"output_dir={table}"])
+    assert result.code == 0, result.stderr[-3000:]
+    rows = json.loads((table / "report.json").read_text())["models"]
+    assert [r["arch"] for r in rows] == ["pspnet_mobilenet_v2", "pspnet_resnet50"]
+    assert all(0 <= r["pixel_acc"] <= 1 and 0 <= r["miou"] <= 1 and r["ms_per_image"] > 0 for r in rows)
+    assert rows[1]["size_mb"] > 5 * rows[0]["size_mb"] and rows[1]["ms_per_image"] > rows[0]["ms_per_image"]
+    assert "| Model name | Pixel Acc.(%) | Mean IoU(%) |" in (table / "report.md").read_text()
+
     onnx = tmp_path / "onnx"
     result = run_main("evaluate.py", ["task=export_onnx", f"ckpt_path={ckpt}", "data=frames",
                                       f"data.root={seven_scenes.root}", "task.frames=1",
