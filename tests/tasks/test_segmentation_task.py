@@ -183,6 +183,13 @@ def test_a_trial_with_a_user_error_fails_alone_and_the_sweep_goes_on(tmp_path, s
     assert done["status"] == "done" and summary["best"]["job"] == 0
     assert failed["job"] == 1 and failed["status"].startswith("failed: datamodule.batch_size=0: must be")
     assert (out / "1" / "failed.txt").is_file() and not (out / "1" / "report.json").exists()
+    # a sweep whose every job fails exits 2, naming where the reasons are
+    none = tmp_path / "none"
+    result = run_cli("train.py", ["hparams_search=random_lr_wd", "search.trial=0", "datamodule.batch_size=0,-1",
+                                  *TINY_TRAINING[:5], *TINY_TRAINING[6:], f"output_dir={none}"])
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert f"all 2 jobs of the sweep failed (their reasons: {none}/<job>/failed.txt)" in result.stderr
+    assert (none / "0" / "failed.txt").is_file() and (none / "1" / "failed.txt").is_file()
 
 
 @pytest.mark.slow

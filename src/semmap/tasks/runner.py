@@ -79,6 +79,18 @@ class CheckSettings(Callback):
                     raise
                 _job_error = error
 
+    def on_multirun_end(self, config: DictConfig, **kwargs) -> None:
+        """A sweep whose every job failed with a user error exits with status 2 (one line naming the folders),
+        not 0: a script running the sweep must see it."""
+        sweep = Path(str(OmegaConf.select(config, "hydra.sweep.dir")))
+        jobs = [d for d in sweep.iterdir() if d.is_dir() and d.name.isdigit()] if sweep.is_dir() else []
+        started = [d for d in jobs if (d / "config.yaml").exists() or (d / FAILED).exists()]
+        failed = [d for d in started if (d / FAILED).exists()]
+        if started and len(failed) == len(started):
+            print(f"error: all {len(failed)} jobs of the sweep failed (their reasons: {sweep}/<job>/{FAILED})",
+                  file=sys.stderr)
+            sys.exit(USER_ERROR)
+
     @staticmethod
     def _check(config: DictConfig) -> None:
         global _checked
