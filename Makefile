@@ -27,6 +27,9 @@ demo: install
 	# scene0023_00 (a bedroom) is one of the five test rooms of the default split (train 0-14, val 15-19, test 20-24)
 	$(PY) evaluate.py task=maps labels=segmenter ckpt_path=$(DEMO_CKPT) task.scenes=[scene0023_00] poses=orb \
 		map.skip=2 task.threads=1 task.inference_eval_frames=6 task.heldout_frames=6 output_dir=$(DEMO_DIR)/maps
+	# per-frame class-id PNGs and overlays of the same room (every 10th frame), in the layout labels=files reads
+	$(PY) evaluate.py task=predict ckpt_path=$(DEMO_CKPT) task.scenes=[scene0023_00] data.every_n=10 \
+		output_dir=$(DEMO_DIR)/predict
 
 test: install
 	$(PY) -m pytest -q
