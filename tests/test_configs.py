@@ -93,13 +93,25 @@ def test_compose_and_instantiate(group, option, request):
         roots["ade20k"] = str(ade20k)
     primary = next(p for p in PRIMARY if group.split("/")[0] in defaults_groups(p))
     overrides = [f"{group}={option}"]
-    data_option = option if group == "data" else "synthetic"
+    # data labelled in the class set asked for: the synthetic rooms give scannet20 and nyu40 (ScanNet's loader
+    # refuses other sets); ADE20K's layout takes ADE20K's and a user's class ids
+    data_option = option if group == "data" else (
+        "ade20k" if group == "classes" and option in ("ade20k", "file") else "synthetic")
+    if group == "experiment":  # an experiment's own data (experiment=pspnet_mbv2_ade20k: ADE20K)
+        spec = yaml.safe_load((CONFIGS / group / f"{option}.yaml").read_text()) or {}
+        for entry in spec.get("defaults", []):
+            if isinstance(entry, dict) and "override /data" in entry:
+                data_option = entry["override /data"]
     if group != "data":
         overrides.append(f"data={data_option}")
     if roots[data_option] is not None:
         overrides.append(f"data.root={roots[data_option]}")
     else:
         overrides.append(SYNTHETIC_OVERRIDE)
+    if (group, option) == ("classes", "file"):  # a user's class set needs its TSV
+        tsv = request.getfixturevalue("tmp_path") / "classes.tsv"
+        tsv.write_text("1\tfloor\t10\t200\t10\n2\tthing\t200\t10\t10\n")
+        overrides.append(f"classes.path={tsv}")
     cfg = compose_with(primary, overrides)
     assert OmegaConf.to_container(cfg, resolve=False)
     skip_data = not have_shared and roots[data_option] is not None and data_option != "ade20k"

@@ -15,3 +15,4 @@ dataset:
   every_n: ${data.every_n}
   image_size: ${data.image_size}
   label_map: ${data.label_map}
+  classes: ${classes.name}   # scannet20 (the default) or nyu40 (ScanNet's nyu40id column itself)

@@ -21,3 +21,4 @@ dataset:
   scenes: ${data.scenes}
   every_n: ${data.every_n}
   image_size: ${data.image_size}
+  classes: ${classes.name}   # scannet20 (the default) or nyu40 (ScanNet's nyu40id column itself)

@@ -5,3 +5,4 @@ path: null
 source:
   _target_: semmap.labels.files.FileLabels
   path: ${labels.path}
+  num_classes: ${classes.num_classes}

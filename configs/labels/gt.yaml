@@ -2,3 +2,4 @@
 name: gt
 source:
   _target_: semmap.labels.ground_truth.GroundTruthLabels
+  num_classes: ${classes.num_classes}

@@ -10,3 +10,4 @@ source:
   noise: ${labels.noise}
   level: ${labels.level}
   seed: ${labels.seed}
+  num_classes: ${classes.num_classes}

@@ -3,3 +3,4 @@
 name: none
 source:
   _target_: semmap.labels.none.NoLabels
+  num_classes: ${classes.num_classes}

@@ -11,3 +11,5 @@ source:
   iterations: ${crf.iterations}
   device: ${device}
   features: ${labels.features}
+  classes: ${classes.name}            # the data's class set: the checkpoint's is mapped to it (nyu40 -> scannet20)
+  classes_path: ${oc.select:classes.path,null}

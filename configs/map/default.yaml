@@ -44,6 +44,7 @@ builders:
     resolution: ${map.resolutions[0]}  # built at each of map.resolutions (this key marks it so)
     fusion:
       _target_: semmap.mapping.fusion.BayesFusion
+      num_classes: ${classes.num_classes}
       floor: 1.0e-4
     occupancy: ${map.occupancy}
     max_range: ${map.max_range}
@@ -55,6 +56,7 @@ builders:
     resolution: ${map.resolutions[0]}
     fusion:
       _target_: semmap.mapping.fusion.MaxFusion
+      num_classes: ${classes.num_classes}
       decay: 0.9
     occupancy: ${map.occupancy}
     max_range: ${map.max_range}

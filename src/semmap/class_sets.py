@@ -171,5 +171,13 @@ def mapping(source: str, target: str) -> torch.Tensor | None:
     return MAPPINGS[(source, target)]()
 
 
+def require_scannet20(cfg_classes, task: str) -> None:
+    """Refuse a class set other than ScanNet's 20 for a task that is built for them only (the tuner, Sem-SLAM)."""
+    name = None if cfg_classes is None else str(cfg_classes.name)
+    if name not in (None, SCANNET20.name):
+        raise ConfigError(f"classes={name}: {task} works in ScanNet's 20 classes (classes=scannet20) so far; a "
+                          "segmenter of another set is mapped to them where a mapping is known (nyu40)")
+
+
 __all__ = ["ADE20K", "BUILT_IN", "ClassSet", "NYU40", "SCANNET20", "class_set", "mapping", "num_classes_of",
-           "read_class_tsv", "recorded_class_set"]
+           "read_class_tsv", "recorded_class_set", "require_scannet20"]

@@ -225,3 +225,53 @@ def test_unnormalised_prediction_files_are_refused(scene, tmp_path):
         build(scene, tmp_path / "out", "labels=files", f"labels.path={tmp_path / 'labels'}",
               "map.methods=[single_view]", "task.figures=false")
     assert not (tmp_path / "out" / "maps").exists()
+
+
+@pytest.mark.slow
+def test_maps_in_nyu40_are_the_scannet20_maps_in_nyu_ids(scene, tmp_path):
+    """classes=nyu40 on ScanNet-layout data (its nyu40id column): the same maps, voxel for voxel, in NYU's ids and
+    colours; the 2D scores in 41 classes."""
+    from plyfile import PlyData
+
+    from semmap.class_sets import NYU40
+    from semmap.classes import nyu40_to_class_lut
+    from semmap.data.synthetic import SyntheticScenes
+
+    nyu = SyntheticScenes(num_scenes=TEST_SCENES, scenes=[SCENE], image_size=SIZE, progress=False, classes="nyu40")
+    assert nyu.classes == "nyu40"
+    nyu_scene = CachedScene([nyu[i] for i in range(len(nyu))])
+    nyu_scene.classes = "nyu40"
+    lut = torch.from_numpy(nyu40_to_class_lut(41))
+    assert int(nyu_scene[0].label.max()) > 20 and torch.equal(lut[nyu_scene[0].label], scene[0].label)
+    args = ["labels=gt", "poses=gt", "map.methods=[single_view,bayes]", "map.resolutions=[0.08]",
+            "map.keyframe_every=6", "task.figures=true", "task.inference_eval_frames=3", "task.heldout_frames=3",
+            "task.gt_every=8"]
+    runs = {}
+    for name, data, extra in (("scannet20", scene, []), ("nyu40", nyu_scene, ["classes=nyu40"])):
+        runs[name] = build(data, tmp_path / name, *args, *extra)
+    ours, ref = runs["nyu40"], runs["scannet20"]
+    assert ours["classes"] == "nyu40" and ref["classes"] == "scannet20"
+    state = ours["per_scene"][SCENE]["scores_2d"]["bayes_0.08"]["inference"]
+    assert 21 < len(state["confusion"]) <= NYU40.num_classes  # grown to the largest NYU id the scene holds
+    for key in ("single_view", "bayes_0.08"):
+        for metric in ("overall_acc", "mean_class_acc", "miou", "coverage", "acc_3d", "elements"):
+            assert ours["methods"][key][metric] == pytest.approx(ref["methods"][key][metric], abs=1e-9), (key, metric)
+    # the exported voxels: the same, in NYU's ids and colours
+    plys = {name: PlyData.read(str(tmp_path / name / "maps" / "bayes_0.08.ply"))["vertex"] for name in runs}
+    labels = np.asarray(plys["nyu40"]["label"]).astype(np.int64)
+    assert labels.max() > 20 and labels.min() >= 1
+    assert (lut.numpy()[labels] == np.asarray(plys["scannet20"]["label"])).all()
+    colours = np.stack([np.asarray(plys["nyu40"][c]) for c in ("red", "green", "blue")], axis=1)
+    assert (colours == NYU40.palette[labels]).all()
+    assert (tmp_path / "nyu40" / "maps_top.png").stat().st_size > 5000
+
+
+def test_maps_refuse_a_class_set_the_data_is_not_labelled_in(scene, tmp_path):
+    from semmap.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="is labelled in scannet20, so maps of nyu40 cannot be scored"):
+        build(scene, tmp_path, "labels=gt", "poses=gt", "classes=nyu40", "map.methods=[single_view]")
+    result = subprocess.run([sys.executable, "evaluate.py", "task=maps", SYNTHETIC_OVERRIDE, "classes=ade20k",
+                             "labels=gt", f"output_dir={tmp_path / 'ade'}"], cwd=REPO, capture_output=True, text=True)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "nyu40id column: classes=scannet20 (the 40 mapped to 20) or classes=nyu40, not classes=ade20k" in result.stderr

@@ -22,6 +22,7 @@ class ADE20KDataset(RGBDDataset):
     """ADEChallengeData2016 images with their 150-class annotations (class set ade20k)."""
 
     name = "ade20k"
+    classes = "ade20k"
     has_labels = True
 
     def __init__(self, root, scenes=None, every_n: int = 1, image_size=None):

@@ -148,6 +148,7 @@ class RGBDDataset(Dataset):
 
     name = "rgbd"
     has_labels = False
+    classes = "scannet20"  # the class set of its labels (ScanNet and NYUv2 also give nyu40, ADE20K its own)
 
     def __init__(self, records: list[FrameRecord], image_size=None, skipped: Counter | None = None):
         self.records = list(records)

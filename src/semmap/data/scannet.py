@@ -15,7 +15,7 @@ import torch
 from semmap.classes import nyu40_to_class_lut
 from semmap.data.base import (FrameRecord, RGBDDataset, all_poses_lost, intrinsics_from_matrix, make_frame,
                               natural_key, read_pose, read_scene_list, select_scene_dirs, subsample)
-from semmap.errors import DataError
+from semmap.errors import ConfigError, DataError
 from semmap.geometry.projection import pixel_rays
 from semmap.types import Intrinsics
 from semmap.utils.io import (read_image_size, read_label_png, read_matrix, read_rgb, read_text, read_uint16_png,
@@ -26,8 +26,19 @@ TSV_NAME = "scannetv2-labels.combined.tsv"
 MAX_RAW_ID = 1_000_000  # ScanNet's raw ids stay below 2000; the lookup table is this long at most
 
 
-def read_label_tsv(path: str | Path) -> np.ndarray:
-    """ScanNet label TSV -> lookup table raw label id -> class id 0..20 (unmapped ids -> 0)."""
+LABEL_SETS = ("scannet20", "nyu40")  # the class sets ScanNet's label TSV gives (through its nyu40id column)
+
+
+def check_label_set(classes: str, what: str) -> str:
+    if classes not in LABEL_SETS:
+        raise ConfigError(f"{what} is labelled through ScanNet's nyu40id column: classes=scannet20 (the 40 mapped to "
+                          f"20) or classes=nyu40, not classes={classes}")
+    return classes
+
+
+def read_label_tsv(path: str | Path, classes: str = "scannet20") -> np.ndarray:
+    """ScanNet label TSV -> lookup table raw label id -> class id (unmapped ids -> 0): of scannet20 (0..20, through
+    the NYU 40 -> 20 mapping) or of nyu40 (the TSV's nyu40id itself)."""
     path = Path(path)
     if not path.is_file():
         raise DataError(path, "ScanNet label TSV not found (set data.label_map)")
@@ -55,7 +66,7 @@ def read_label_tsv(path: str | Path) -> np.ndarray:
         raise DataError(path, f"label TSV ids must be 0..{MAX_RAW_ID}, found {min(ids)}..{max(ids)}")
     if not pairs:
         raise DataError(path, "label TSV has a header but no rows")
-    nyu_lut = nyu40_to_class_lut()
+    nyu_lut = nyu40_to_class_lut() if check_label_set(classes, str(path)) == "scannet20" else np.arange(41)
     lut = np.zeros(max(raw for raw, _ in pairs) + 1, dtype=np.int64)
     for raw, nyu in pairs:
         lut[raw] = nyu_lut[nyu] if 0 <= nyu < len(nyu_lut) else 0
@@ -63,8 +74,8 @@ def read_label_tsv(path: str | Path) -> np.ndarray:
 
 
 @lru_cache(maxsize=8)
-def _cached_tsv(path: str) -> np.ndarray:
-    return read_label_tsv(path)
+def _cached_tsv(path: str, classes: str = "scannet20") -> np.ndarray:
+    return read_label_tsv(path, classes)
 
 
 def apply_lut(raw: np.ndarray, lut: np.ndarray) -> np.ndarray:
@@ -89,8 +100,10 @@ class ScanNetDataset(RGBDDataset):
     name = "scannet"
 
     def __init__(self, root, scenes=None, split_file=None, every_n: int = 1, image_size=None,
-                 label_map: str | Path | None = None, load_labels: bool = True, depth_scale: float = 1000.0):
+                 label_map: str | Path | None = None, load_labels: bool = True, depth_scale: float = 1000.0,
+                 classes: str = "scannet20"):
         self.root = require_dir(root, "ScanNet root")
+        self.classes = check_label_set(str(classes), f"ScanNet data ({root})")
         if scenes is None and split_file is not None:
             scenes = read_scene_list(split_file)
         self.depth_scale = float(depth_scale)
@@ -103,7 +116,7 @@ class ScanNetDataset(RGBDDataset):
             records += self._scene_records(scene_dir, every_n, skipped)
         self.has_labels = load_labels and any("label" in r.files for r in records)
         if self.has_labels:
-            _cached_tsv(str(self.label_map))  # fail early on a bad TSV
+            _cached_tsv(str(self.label_map), self.classes)  # fail early on a bad TSV
         super().__init__(records, image_size, skipped)
 
     def _scene_records(self, scene_dir: Path, every_n: int, skipped: Counter) -> list[FrameRecord]:
@@ -169,7 +182,7 @@ class ScanNetDataset(RGBDDataset):
             else:
                 raise DataError(record.files["label"], f"label image is {raw.shape[1]}x{raw.shape[0]}: neither the "
                                                        "colour nor the depth resolution")
-            label = apply_lut(raw, _cached_tsv(str(self.label_map)))
+            label = apply_lut(raw, _cached_tsv(str(self.label_map), self.classes))
         depth_m = depth_raw.astype(np.float32) / self.depth_scale
         return make_frame(rgb, depth_m, K_d, record, label)
 

@@ -23,7 +23,7 @@ def up_axis(poses: list[torch.Tensor]) -> torch.Tensor:
 
 
 def top_view(centres: torch.Tensor, labels: torch.Tensor, up: torch.Tensor, ceiling: float, bounds,
-             pixels: int = 480, element_size: float = 0.0) -> np.ndarray:
+             pixels: int = 480, element_size: float = 0.0, palette: np.ndarray = PALETTE) -> np.ndarray:
     """(H,W,3) uint8 image of the highest element below `ceiling` in each cell seen from above (white: none).
 
     bounds = (a0, a1, b0, b1) of the plane axes; the same bounds for every map of a scene. Cells are no
@@ -50,15 +50,21 @@ def top_view(centres: torch.Tensor, labels: torch.Tensor, up: torch.Tensor, ceil
         best = torch.full((H * W,), -1, dtype=torch.int64).scatter_reduce(0, row * W + col, key, reduce="amax")
         hit = best >= 0
         chosen = idx[(best[hit] & 0xFFFFFFFF)]
-        image[hit.numpy()] = PALETTE[labels[chosen].numpy()]
+        image[hit.numpy()] = palette[labels[chosen].numpy()]
     return image.reshape(H, W, 3)
 
 
-def scene_figures(maps: dict, frames, track, eval_indices: list[int], output_dir: Path, scene: str | None) -> dict:
+def scene_figures(maps: dict, frames, track, eval_indices: list[int], output_dir: Path, scene: str | None,
+                  classes=None) -> dict:
     """maps_top.png (each map from above) and maps_view.png (each map rendered into one evaluation frame).
 
-    maps: report key -> a map of the map protocol (elements() and render()).
+    maps: report key -> a map of the map protocol (elements() and render()); classes: their ClassSet (names and
+    colours; None = ScanNet's 20).
     """
+    from semmap.class_sets import SCANNET20
+
+    classes = SCANNET20 if classes is None else classes
+    palette = classes.palette
     suffix = f"_{scene}" if scene else ""
     poses = [T for T in track.T_wc if T is not None]
     up = up_axis(poses)
@@ -81,13 +87,13 @@ def scene_figures(maps: dict, frames, track, eval_indices: list[int], output_dir
     fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.6 * rows + 0.6), squeeze=False)
     present: set[int] = set()
     for ax, (key, e) in zip(axes.flat, elements.items()):
-        ax.imshow(top_view(e.positions, e.labels, up, ceiling, bounds, element_size=e.size),
+        ax.imshow(top_view(e.positions, e.labels, up, ceiling, bounds, element_size=e.size, palette=palette),
                   extent=(0, 1, 0, 1), interpolation="nearest")
         ax.set_title(key, fontsize=9)
         present |= set(torch.unique(e.labels).tolist())
     for ax in axes.flat:
         ax.axis("off")
-    class_legend(fig, sorted(c for c in present if c))
+    class_legend(fig, sorted(c for c in present if c), classes.names, palette)
     fig.suptitle("maps from above (class colours; elements below the highest camera)", fontsize=10)
     fig.tight_layout(rect=(0, 0.06, 1, 0.97))
     top = save_figure(fig, output_dir / f"maps_top{suffix}.png").name
@@ -98,10 +104,10 @@ def scene_figures(maps: dict, frames, track, eval_indices: list[int], output_dir
         T = track.T_wc[i]
         panels = [("colour", (frame.rgb.permute(1, 2, 0).clamp(0, 1).numpy() * 255).astype(np.uint8))]
         if frame.label is not None:
-            panels.append(("ground truth", colorize(frame.label)))
+            panels.append(("ground truth", colorize(frame.label, palette)))
         for key, m in maps.items():
             rendered = m.render(frame.K, T, frame.height, frame.width, probabilities=False)
-            panels.append((key, colorize(rendered.labels)))
+            panels.append((key, colorize(rendered.labels, palette)))
         cols = min(4, len(panels))
         rows = math.ceil(len(panels) / cols)
         fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.8 * rows + 0.6), squeeze=False)
@@ -110,7 +116,7 @@ def scene_figures(maps: dict, frames, track, eval_indices: list[int], output_dir
             ax.set_title(title, fontsize=9)
         for ax in axes.flat:
             ax.axis("off")
-        class_legend(fig, sorted(c for c in present if c))
+        class_legend(fig, sorted(c for c in present if c), classes.names, palette)
         fig.suptitle(f"maps rendered into frame {frame.scene}/{frame.frame_id} (black: nothing)", fontsize=10)
         fig.tight_layout(rect=(0, 0.06, 1, 0.97))
         out["maps_view"] = save_figure(fig, output_dir / f"maps_view{suffix}.png").name

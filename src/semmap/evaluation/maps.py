@@ -13,10 +13,23 @@ from semmap.classes import NUM_CLASSES, UNLABELLED
 from semmap.utils.metrics import confusion_matrix, metrics_from_confusion
 
 
+def grown(confusion: Tensor, size: int) -> Tensor:
+    """The (n,n) confusion zero-padded to (size,size) when size > n."""
+    n = confusion.shape[0]
+    if size <= n:
+        return confusion
+    out = torch.zeros(size, size, dtype=confusion.dtype)
+    out[:n, :n] = confusion
+    return out
+
+
 @dataclass
 class Score2D:
     """Accumulates rendered labels against ground truth over frames: confusion of the covered labelled pixels,
-    and how many labelled pixels there were (coverage = covered / labelled)."""
+    and how many labelled pixels there were (coverage = covered / labelled).
+
+    The confusion starts at ScanNet's 21 ids and grows to the largest id seen (a class set of more classes, such
+    as nyu40); ids no frame holds add empty rows and columns, which the metrics pass over."""
 
     confusion: Tensor = field(default_factory=lambda: torch.zeros(NUM_CLASSES, NUM_CLASSES, dtype=torch.int64))
     labelled: int = 0
@@ -31,11 +44,15 @@ class Score2D:
         covered = labelled & (predicted != UNLABELLED)
         self.labelled += int(labelled.sum())
         self.covered += int(covered.sum())
-        self.confusion += confusion_matrix(predicted[covered], truth[covered])
+        if covered.any():
+            need = int(max(predicted[covered].max(), truth[covered].max())) + 1
+            self.confusion = grown(self.confusion, need)
+        self.confusion += confusion_matrix(predicted[covered], truth[covered], self.confusion.shape[0])
         self.frames += 1
 
     def merge(self, other: "Score2D") -> "Score2D":
-        return Score2D(self.confusion + other.confusion, self.labelled + other.labelled,
+        n = max(self.confusion.shape[0], other.confusion.shape[0])
+        return Score2D(grown(self.confusion, n) + grown(other.confusion, n), self.labelled + other.labelled,
                        self.covered + other.covered, self.frames + other.frames)
 
     def state(self) -> dict:
@@ -55,8 +72,11 @@ class Score2D:
                 "coverage": self.covered / self.labelled if self.labelled else math.nan}
 
 
-def voxel_majority(points: Tensor, labels: Tensor, voxel: float, num_classes: int = NUM_CLASSES) -> tuple[Tensor, Tensor]:
-    """Downsample labelled points (N,3), (N,) to one point per voxel: the mean position and majority label."""
+def voxel_majority(points: Tensor, labels: Tensor, voxel: float, num_classes: int | None = None) -> tuple[Tensor, Tensor]:
+    """Downsample labelled points (N,3), (N,) to one point per voxel: the mean position and majority label
+    (num_classes: None = enough for the largest label)."""
+    if num_classes is None:
+        num_classes = max(NUM_CLASSES, int(labels.max()) + 1 if labels.numel() else 0)
     keys = torch.floor(points.to(torch.float64) / voxel).long()
     keys -= keys.amin(dim=0) if keys.numel() else 0
     span = (keys.amax(dim=0) + 1) if keys.numel() else torch.ones(3, dtype=torch.long)
@@ -86,6 +106,8 @@ def score_3d(map_points: Tensor, map_labels: Tensor, gt_points: Tensor, gt_label
     dist, nearest = tree.query(gt_points.numpy().astype(np.float64), k=1, distance_upper_bound=radius)
     matched = torch.from_numpy(np.isfinite(dist))
     pred = map_labels[torch.from_numpy(np.where(np.isfinite(dist), nearest, 0))][matched]
-    m = metrics_from_confusion(confusion_matrix(pred, gt_labels[matched]))
+    truth = gt_labels[matched]
+    size = max(NUM_CLASSES, int(pred.max()) + 1 if pred.numel() else 0, int(truth.max()) + 1 if truth.numel() else 0)
+    m = metrics_from_confusion(confusion_matrix(pred, truth, size))
     return {"acc_3d": m["overall_acc"], "miou_3d": m["miou"],
             "completeness_3d": float(matched.float().mean())}

@@ -18,7 +18,6 @@ from torch import Tensor, nn
 from tqdm import tqdm
 
 from semmap.class_sets import SCANNET20, class_set, mapping
-from semmap.classes import NUM_CLASSES
 from semmap.data.base import frame_source
 from semmap.data.transforms import normalize_rgbd
 from semmap.errors import ConfigError, DataError

@@ -26,7 +26,8 @@ NPZ_FORMAT = "semmap-voxel-map"
 NPZ_VERSION = 1
 
 
-def write_ply(path: str | Path, centres: Tensor, label: Tensor, colour: Tensor, confidence: Tensor | None = None) -> Path:
+def write_ply(path: str | Path, centres: Tensor, label: Tensor, colour: Tensor, confidence: Tensor | None = None,
+              palette: np.ndarray = PALETTE) -> Path:
     """Binary PLY of points: x y z, red green blue (class colours), label, confidence, rgb_red rgb_green rgb_blue.
 
     centres (N,3) metres, label (N,) class ids, colour (N,3) RGB in [0,1], confidence (N,).
@@ -40,7 +41,7 @@ def write_ply(path: str | Path, centres: Tensor, label: Tensor, colour: Tensor, 
     xyz = centres.detach().cpu().to(torch.float32).numpy()
     data["x"], data["y"], data["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2]
     lab = label.detach().cpu().numpy().astype(np.int64)
-    cls = PALETTE[lab]
+    cls = palette[lab]
     data["red"], data["green"], data["blue"] = cls[:, 0], cls[:, 1], cls[:, 2]
     data["label"] = lab.astype(np.uint8)
     data["confidence"] = (np.ones(n, np.float32) if confidence is None
@@ -95,7 +96,7 @@ def write_bt(path: str | Path, vm: VoxelMap) -> Path:
     return write_tree(path, to_octomap(vm).writeBinary, ".bt")
 
 
-def to_color_octomap(vm: VoxelMap):
+def to_color_octomap(vm: VoxelMap, palette: np.ndarray = PALETTE):
     """A pyoctomap ColorOcTree of every known voxel at its log-odds, each occupied labelled voxel in its class colour
     (octovis shows it as a semantic map); occupied voxels without a label keep OctoMap's default white."""
     import pyoctomap
@@ -104,15 +105,15 @@ def to_color_octomap(vm: VoxelMap):
     for centre, value in zip(vm.centres().numpy(), vm.logodds.tolist()):
         tree.updateNode(centre, float(value), lazy_eval=True)
     e = vm.elements()
-    for centre, rgb in zip(e.positions.numpy(), PALETTE[e.labels.numpy()].tolist()):
+    for centre, rgb in zip(e.positions.numpy(), palette[e.labels.numpy()].tolist()):
         tree.setNodeColor(centre, *rgb)
     tree.updateInnerOccupancy()
     return tree
 
 
-def write_ot(path: str | Path, vm: VoxelMap) -> Path:
+def write_ot(path: str | Path, vm: VoxelMap, palette: np.ndarray = PALETTE) -> Path:
     """The semantic map as an OctoMap ColorOcTree file (.ot, full log-odds and a class colour per occupied voxel)."""
-    return write_tree(path, to_color_octomap(vm).write, ".ot")
+    return write_tree(path, to_color_octomap(vm, palette).write, ".ot")
 
 
 def read_ot(path: str | Path):

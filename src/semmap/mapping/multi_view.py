@@ -11,6 +11,7 @@ from torch import Tensor
 from semmap.errors import ConfigError
 from semmap.mapping.multi_view_stats import multiview_report
 from semmap.mapping.probabilities import majority_vote, product_of_experts, segment_mean
+from semmap.classes import PALETTE
 from semmap.mapping.protocol import MapElements, Rendering, render_elements
 from semmap.observation import Observation
 from semmap.utils.probabilities import predicted_labels
@@ -25,6 +26,7 @@ class MultiViewMap:
     """
 
     name = "multi_view"
+    palette = PALETTE  # (K,3) uint8 class colours of its exports (task=maps sets the data's class set's)
     needs = frozenset({"keypoints"})  # the map points of a tracking pose source (poses=orb)
 
     def __init__(self, floor: float = 1e-6):
@@ -126,4 +128,5 @@ class MultiViewMap:
         from semmap.mapping.export import write_ply
 
         e = self.elements()
-        return [write_ply(Path(folder) / f"{name}.ply", e.positions, e.labels, e.colours, e.confidence)]
+        return [write_ply(Path(folder) / f"{name}.ply", e.positions, e.labels, e.colours, e.confidence,
+                          palette=self.palette)]

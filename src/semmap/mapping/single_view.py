@@ -7,6 +7,7 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
+from semmap.classes import PALETTE
 from semmap.mapping.protocol import MapElements, Rendering, render_elements
 from semmap.observation import Observation
 from semmap.utils.probabilities import predicted_labels
@@ -20,6 +21,7 @@ class SingleViewMap:
     """
 
     name = "single_view"
+    palette = PALETTE  # (K,3) uint8 class colours of its exports (task=maps sets the data's class set's)
 
     def __init__(self, keep_probs: bool = True):
         self.keep_probs = bool(keep_probs)
@@ -80,4 +82,5 @@ class SingleViewMap:
         from semmap.mapping.export import write_ply
 
         e = self.elements()
-        return [write_ply(Path(folder) / f"{name}.ply", e.positions, e.labels, e.colours, e.confidence)]
+        return [write_ply(Path(folder) / f"{name}.ply", e.positions, e.labels, e.colours, e.confidence,
+                          palette=self.palette)]

@@ -13,6 +13,7 @@ from semmap.geometry.voxel_keys import keys_to_coords, unpack_keys
 from semmap.mapping.fusion import BayesFusion, MaxFusion
 from semmap.mapping.occupancy import OccupancyModel
 from semmap.mapping.octree import prune
+from semmap.classes import PALETTE
 from semmap.mapping.protocol import MapElements, Rendering, render_elements
 from semmap.observation import Observation
 from semmap.mapping.voxel_table import VoxelHashTable
@@ -29,6 +30,8 @@ class VoxelMap:
     coherence: None casts every ray whole (OctoMap's voxels exactly) or a CoherentRays; write_octomap: export
     also writes the occupancy as an OctoMap .bt file and the semantic map as a ColorOcTree .ot file.
     """
+
+    palette = PALETTE  # (K,3) uint8 class colours of its exports (task=maps sets the data's class set's)
 
     def __init__(self, resolution: float, fusion: BayesFusion | MaxFusion, occupancy: OccupancyModel | None = None,
                  max_range: float = -1.0, device=None, capacity: int = 1 << 12, coherence=None,
@@ -200,9 +203,9 @@ class VoxelMap:
         folder = Path(folder)
         e = self.elements()
         paths = [save_npz(folder / f"{name}.npz", self),
-                 write_ply(folder / f"{name}.ply", e.positions, e.labels, e.colours, e.confidence)]
+                 write_ply(folder / f"{name}.ply", e.positions, e.labels, e.colours, e.confidence, self.palette)]
         if self.write_octomap:
-            paths += [write_bt(folder / f"{name}.bt", self), write_ot(folder / f"{name}.ot", self)]
+            paths += [write_bt(folder / f"{name}.bt", self), write_ot(folder / f"{name}.ot", self, self.palette)]
         return paths
 
     def semantic_probabilities(self, slots: Tensor) -> Tensor:

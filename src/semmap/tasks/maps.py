@@ -20,7 +20,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
-from semmap.classes import NUM_CLASSES
+from semmap.class_sets import SCANNET20, class_set
 from semmap.errors import ConfigError, SemmapError
 from semmap.evaluation.maps import Score2D
 from semmap.mapping.multi_view_stats import accuracy_of
@@ -33,12 +33,21 @@ from semmap.utils.io import atomic_dir, write_json_atomic
 log = logging.getLogger(__name__)
 
 
-def build_scene_maps(configs: dict[str, DictConfig], track) -> dict:
-    """Fresh maps for one scene (report key -> map); maps that need what this track lacks are left out."""
+def data_class_set(cfg: DictConfig):
+    """The class set the maps are built in: the data's (classes=..., scannet20 by default)."""
+    node = cfg.get("classes")
+    return SCANNET20 if node is None else class_set(str(node.name), node.get("path"))
+
+
+def build_scene_maps(configs: dict[str, DictConfig], track, classes=SCANNET20) -> dict:
+    """Fresh maps for one scene (report key -> map), exporting in the colours of `classes`; maps that need what
+    this track lacks are left out."""
     have = {"keypoints"} if track.map_points is not None else set()
     maps = {}
     for key, node in configs.items():
         m = instantiate(node)
+        if hasattr(m, "palette"):
+            m.palette = classes.palette
         missing = set(getattr(m, "needs", ())) - have
         if missing:
             log.warning("%s needs %s (the map points of poses=orb); it is left out", key, ", ".join(sorted(missing)))
@@ -113,10 +122,11 @@ def map_scene(cfg: DictConfig, configs: dict, frames, track, label_source, outpu
     scene = frames[0].scene if len(frames) else "?"
     if not chosen.inference:
         raise SemmapError(f"scene {scene}: no inference frames (no frame has a usable pose)")
-    maps = build_scene_maps(configs, track)
+    classes = data_class_set(cfg)
+    maps = build_scene_maps(configs, track, classes)
     grid = GridSettings(float(cfg_map.crop), float(cfg_map.rescale), float(cfg_map.min_depth),
                         float(cfg_map.max_depth))
-    observer = Observer(label_source, grid, NUM_CLASSES)
+    observer = Observer(label_source, grid, classes.num_classes)
     keypoints = TrackKeypoints(track.map_points) if track.map_points is not None else None
     observations = (observer.observe(frames[i], track.T_wc[i], i, keypoints and keypoints.in_frame(
         i, (frames[i].height, frames[i].width), grid)) for i in chosen.inference)
@@ -146,7 +156,7 @@ def map_scene(cfg: DictConfig, configs: dict, frames, track, label_source, outpu
     if cfg_task.figures:
         from semmap.evaluation.map_figures import scene_figures
 
-        report["figures"] = scene_figures(maps, frames, track, eval_held or eval_inf, output_dir, folder)
+        report["figures"] = scene_figures(maps, frames, track, eval_held or eval_inf, output_dir, folder, classes)
     return report, scores, chosen
 
 
@@ -162,6 +172,11 @@ def build_and_evaluate(cfg: DictConfig, dataset, output_dir: Path) -> dict:
     configs = map_configs(cfg.map)
     if not dataset.has_labels:
         raise ConfigError(f"data={cfg.data.name} has no ground-truth labels: task=maps evaluates against them")
+    classes = data_class_set(cfg)
+    if getattr(dataset, "classes", SCANNET20.name) != classes.name:
+        raise ConfigError(f"classes={classes.name}: data={cfg.data.name} is labelled in "
+                          f"{getattr(dataset, 'classes', SCANNET20.name)}, so maps of {classes.name} cannot be scored "
+                          "against it")
     label_source = instantiate(cfg.labels.source)
     if hasattr(label_source, "check"):
         label_source.check()
@@ -177,7 +192,8 @@ def build_and_evaluate(cfg: DictConfig, dataset, output_dir: Path) -> dict:
             per_scene[scene] = report
             log.info("scene %s done", scene)
         methods, counts = combine_scenes(per_scene, list(configs))
-        report = {"task": "maps", "data": cfg.data.name, "poses": cfg.poses.name, "labels": cfg.labels.name,
+        report = {"task": "maps", "data": cfg.data.name, "classes": classes.name, "poses": cfg.poses.name,
+                  "labels": cfg.labels.name,
                   "labels_config": OmegaConf.to_container(cfg.labels, resolve=True),
                   "parameters": {"w": getattr(label_source, "width", None), "r": float(cfg.map.rescale),
                                  "c": float(cfg.map.crop), "s": int(cfg.map.skip),

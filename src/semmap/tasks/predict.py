@@ -108,8 +108,8 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
         torch.set_num_threads(int(cfg.task.threads))
     if cfg.labels.get("name") != "segmenter":
         raise ConfigError("task=predict runs the segmenter: use labels=segmenter (its default) with ckpt_path=CKPT")
-    # predictions in the data's class set (classes=...), the checkpoint's mapped to it where a mapping is known
-    source = instantiate(cfg.labels.source, classes=str(cfg.classes.name), classes_path=cfg.classes.get("path"))
+    # predictions in the data's class set (classes=..., labels.source.classes), the checkpoint's mapped to it
+    source = instantiate(cfg.labels.source)
     source.check()
     dataset = instantiate(cfg.data.dataset)
     scenes = choose_scenes(cfg.task, dataset, source)

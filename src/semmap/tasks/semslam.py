@@ -78,6 +78,9 @@ def html_report(report: dict) -> str:
 
 
 def run(cfg: DictConfig, output_dir: Path) -> dict:
+    from semmap.class_sets import require_scannet20
+
+    require_scannet20(cfg.get("classes"), "task=semslam")
     t = cfg.task
     progress = bool(t.get("progress", True))
     scene, frames, indices = scene_frames(cfg)

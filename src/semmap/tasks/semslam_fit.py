@@ -82,6 +82,9 @@ def check_resume(path, field) -> Path:
 
 
 def run(cfg: DictConfig, output_dir: Path) -> dict:
+    from semmap.class_sets import require_scannet20
+
+    require_scannet20(cfg.get("classes"), "task=semslam_fit")
     m = cfg.mapper
     progress = bool(cfg.task.get("progress", True))
     dataset = instantiate(cfg.data.dataset)

@@ -12,7 +12,7 @@ from semmap.tasks.map_report import write_report
 from semmap.tasks.maps import combine_scenes, fmt
 from semmap.utils.io import read_json, write_json_atomic
 
-SHARED = ("data", "poses", "labels", "labels_config", "parameters", "resolutions", "ray_casting")  # must agree
+SHARED = ("data", "classes", "poses", "labels", "labels_config", "parameters", "resolutions", "ray_casting")  # must agree
 
 
 def read_run(folder: Path) -> dict:

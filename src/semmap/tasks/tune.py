@@ -268,6 +268,9 @@ def tuned_config(chosen: dict, paths: dict[float, str], report_path: Path) -> st
 def run(cfg: DictConfig, output_dir: Path) -> dict:
     import torch
 
+    from semmap.class_sets import require_scannet20
+
+    require_scannet20(cfg.get("classes"), "task=tune")
     if cfg.task.get("threads"):
         torch.set_num_threads(int(cfg.task.threads))
     output_dir = Path(output_dir)

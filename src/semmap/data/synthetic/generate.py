@@ -146,8 +146,10 @@ def _render_one(folder: Path, name: str, kind: str, frames: int, seed: int, step
 
 
 def SyntheticScenes(root=None, num_scenes: int = 25, frames_per_scene: int = 36, seed: int = 0, step: float = 0.03,
-                    scenes=None, every_n: int = 1, image_size=None, progress: bool = True) -> ScanNetDataset:
-    """The synthetic scenes (rendered on first use) read back through the ScanNet loader."""
+                    scenes=None, every_n: int = 1, image_size=None, progress: bool = True,
+                    classes: str = "scannet20") -> ScanNetDataset:
+    """The synthetic scenes (rendered on first use) read back through the ScanNet loader, labelled in `classes`
+    (scannet20, or nyu40: the NYU ids of the same 20 classes, as ScanNet's TSV gives them)."""
     folder = generate_scenes(root, num_scenes, frames_per_scene, seed, step, progress)
     names = scene_names(num_scenes)
     if scenes is not None:
@@ -157,6 +159,6 @@ def SyntheticScenes(root=None, num_scenes: int = 25, frames_per_scene: int = 36,
             raise ConfigError(f"data.scenes {unknown} are not among the {num_scenes} synthetic scenes "
                               f"({names[0]} .. {names[-1]})")
     dataset = ScanNetDataset(folder, scenes=scenes or names, every_n=every_n, image_size=image_size,
-                             label_map=folder / TSV_NAME)
+                             label_map=folder / TSV_NAME, classes=classes)
     dataset.name = "synthetic"
     return dataset
