@@ -65,6 +65,7 @@ builders:
     device: ${device}
   semslam:                   # the Sem-SLAM field (map.methods=[...,semslam]); train it with train.py experiment=semslam
     _target_: semmap.neural.map.NeuralFieldMap
+    num_classes: ${classes.num_classes}
     ckpt_path: ${map.semslam.ckpt_path}
     iterations: ${map.semslam.iterations}
     render_scale: ${map.semslam.render_scale}

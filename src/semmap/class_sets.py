@@ -171,13 +171,19 @@ def mapping(source: str, target: str) -> torch.Tensor | None:
     return MAPPINGS[(source, target)]()
 
 
-def require_scannet20(cfg_classes, task: str) -> None:
-    """Refuse a class set other than ScanNet's 20 for a task that is built for them only (the tuner, Sem-SLAM)."""
-    name = None if cfg_classes is None else str(cfg_classes.name)
-    if name not in (None, SCANNET20.name):
-        raise ConfigError(f"classes={name}: {task} works in ScanNet's 20 classes (classes=scannet20) so far; a "
-                          "segmenter of another set is mapped to them where a mapping is known (nyu40)")
+def configured_class_set(cfg) -> ClassSet:
+    """The class set a run's config names (classes=..., scannet20 when the config has no classes group)."""
+    node = cfg.get("classes") if cfg is not None else None
+    return SCANNET20 if node is None else class_set(str(node.name), node.get("path"))
 
 
-__all__ = ["ADE20K", "BUILT_IN", "ClassSet", "NYU40", "SCANNET20", "class_set", "mapping", "num_classes_of",
-           "read_class_tsv", "recorded_class_set", "require_scannet20"]
+def check_data_classes(dataset, classes: ClassSet, data_name: str, what: str) -> None:
+    """Refuse data labelled in another class set than the one the run works in."""
+    have = getattr(dataset, "classes", SCANNET20.name)
+    if have != classes.name:
+        raise ConfigError(f"classes={classes.name}: data={data_name} is labelled in {have}, so {what} of "
+                          f"{classes.name} cannot be scored against it")
+
+
+__all__ = ["ADE20K", "BUILT_IN", "ClassSet", "NYU40", "SCANNET20", "check_data_classes", "class_set",
+           "configured_class_set", "mapping", "num_classes_of", "read_class_tsv", "recorded_class_set"]

@@ -3,6 +3,7 @@ mesh; the field scored beside the other maps in task=maps; bad input as one line
 
 import json
 
+import numpy as np
 import pytest
 import torch
 
@@ -59,6 +60,25 @@ def test_report_checkpoint_panels_and_mesh(fitted):
 
     ply = PlyData.read(str(fitted / "first" / "mesh.ply"))
     assert {"vertex", "face"} <= {e.name for e in ply.elements}
+
+
+def test_a_field_of_nyu40_classes_renders_them_in_their_names_and_colours(tmp_path, synthetic):
+    from plyfile import PlyData
+
+    from semmap.class_sets import NYU40
+
+    out = tmp_path / "nyu"
+    result = run_main("train.py", ["experiment=semslam", *SMALL, "classes=nyu40", "trainer.max_steps=6",
+                                   "trainer.val_check_interval=3", f"output_dir={out}"])
+    assert result.code == 0, result.stderr[-3000:]
+    report = json.loads((out / "report.json").read_text())
+    assert len(report["per_class_iou"]) >= 3 and set(report["per_class_iou"]) <= set(NYU40.names[1:])
+    field, _ = load_field(out / "checkpoints" / "last.ckpt")
+    assert field.num_classes == NYU40.num_classes
+    vertex = PlyData.read(str(out / "mesh.ply"))["vertex"]
+    labels = np.asarray(vertex["label"]).astype(np.int64)
+    colours = np.stack([np.asarray(vertex[c]) for c in ("red", "green", "blue")], axis=1)
+    assert labels.size and (colours == NYU40.palette[labels]).all()
 
 
 def test_resume_continues_from_the_checkpoint(fitted):

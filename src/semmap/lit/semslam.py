@@ -11,7 +11,8 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, IterableDataset
 
-from semmap.classes import CLASS_NAMES, colorize
+from semmap.class_sets import SCANNET20, ClassSet
+from semmap.classes import PALETTE, colorize
 from semmap.errors import SemmapError
 from semmap.lit.panels import depth_colours, stack_rows
 from semmap.neural.batch import FieldView, RayBatch, sample_patches
@@ -58,13 +59,14 @@ class FieldViews(L.LightningDataModule):
         return DataLoader(list(range(len(self.val_views))), batch_size=None)
 
 
-def panel(view: FieldView, labels: torch.Tensor, rendered: dict, max_depth: float) -> np.ndarray:
+def panel(view: FieldView, labels: torch.Tensor, rendered: dict, max_depth: float,
+          palette: np.ndarray = PALETTE) -> np.ndarray:
     """Input colour, depth and labels over the rendered colour, depth and semantics: (2H, 3W, 3) uint8."""
     to_u8 = lambda x: (x.detach().cpu().permute(1, 2, 0).clamp(0, 1).numpy() * 255).astype(np.uint8)  # noqa: E731
     given = torch.where(view.labelled, predicted_labels(view.probs, dim=0), torch.zeros_like(labels))
-    top = np.concatenate([to_u8(view.rgb), depth_colours(view.depth, max_depth), colorize(given)], axis=1)
+    top = np.concatenate([to_u8(view.rgb), depth_colours(view.depth, max_depth), colorize(given, palette)], axis=1)
     depth = torch.where(rendered["hit"], rendered["depth"], torch.zeros_like(rendered["depth"]))
-    bottom = np.concatenate([to_u8(rendered["rgb"]), depth_colours(depth, max_depth), colorize(labels)], axis=1)
+    bottom = np.concatenate([to_u8(rendered["rgb"]), depth_colours(depth, max_depth), colorize(labels, palette)], axis=1)
     return np.concatenate([top, bottom], axis=0)
 
 
@@ -73,12 +75,13 @@ class SemSLAMModule(L.LightningModule):
 
     def __init__(self, field: SemanticField, sampling: Sampling, weights: LossWeights, *, grid_lr: float = 0.01,
                  network_lr: float = 0.001, eval_scale: float = 0.5, min_opacity: float = 0.5, log_images: int = 2,
-                 max_depth: float = 10.0, meta: dict | None = None):
+                 max_depth: float = 10.0, meta: dict | None = None, classes: ClassSet = SCANNET20):
         super().__init__()
         self.field, self.sampling, self.weights = field, sampling, weights
         self.grid_lr, self.network_lr = grid_lr, network_lr
         self.eval_scale, self.min_opacity, self.log_images, self.max_depth = eval_scale, min_opacity, log_images, max_depth
         self.meta = dict(meta or {})
+        self.classes = classes  # names and colours of the field's classes (the panels, the per-class metrics)
         self.step_seconds: list[float] = []
         self.train_losses: list[float] = []
         self.first_terms: dict[str, float] = {}
@@ -119,14 +122,15 @@ class SemSLAMModule(L.LightningModule):
         if not views:
             return
         scores = score_views(self.field, views, self.sampling, self.eval_scale, self.min_opacity)
-        metrics = scores.metrics(CLASS_NAMES)
+        metrics = scores.metrics(list(self.classes.names))
         self.last_val = {**metrics, "global_step": int(self.global_step)}
         for key in ("miou", "input_miou", "depth_l1", "psnr", "coverage"):
             if not math.isnan(metrics[key]):
                 self.log(f"val/{key}", metrics[key], prog_bar=key in ("miou", "depth_l1"))
         writer = image_writer(self.loggers)
         if writer is not None and self.log_images:
-            rows = [panel(v, labels, r, self.max_depth) for v, labels, r in scores.renders[:self.log_images]]
+            rows = [panel(v, labels, r, self.max_depth, self.classes.palette)
+                    for v, labels, r in scores.renders[:self.log_images]]
             writer.add_image("val/input_over_rendered", stack_rows(rows), self.global_step, dataformats="HWC")
 
     def configure_optimizers(self):

@@ -19,6 +19,7 @@ from semmap.neural.bounds import bounds_from_views
 from semmap.neural.checkpoint import load_field
 from semmap.neural.field import SemanticField
 from semmap.neural.losses import LossWeights
+from semmap.classes import PALETTE
 from semmap.neural.mesh import extract_mesh, write_mesh_ply
 from semmap.neural.optimise import Sampling, fit_views, make_optimizer, render_view
 from semmap.neural.rays import resized_intrinsics
@@ -40,6 +41,8 @@ def view_of(obs: Observation) -> FieldView:
 
 class NeuralFieldMap:
     """A neural semantic field behind the map protocol; `min_opacity`: rendered pixels less opaque show nothing."""
+
+    palette = PALETTE  # (K,3) uint8 class colours of its mesh (task=maps sets the data's class set's)
 
     def __init__(self, ckpt_path: str | None = None, iterations: int = 300, patches: int = 16, patch_size: int = 8,
                  grid_lr: float = 0.01, network_lr: float = 0.001, mesh_resolution: float = 0.05,
@@ -126,5 +129,5 @@ class NeuralFieldMap:
         with atomic_path(weights) as tmp:
             torch.save({"semmap_field": {"spec": dict(field.spec)},
                         "state_dict": {f"field.{k}": v.cpu() for k, v in field.state_dict().items()}}, tmp)
-        mesh = write_mesh_ply(folder / f"{name}.ply", extract_mesh(field, self.mesh_resolution))
+        mesh = write_mesh_ply(folder / f"{name}.ply", extract_mesh(field, self.mesh_resolution), self.palette)
         return [weights, mesh]

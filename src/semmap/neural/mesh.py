@@ -48,7 +48,7 @@ def extract_mesh(field: SemanticField, resolution: float = 0.05) -> dict[str, np
             "probs": probs.numpy()}
 
 
-def write_mesh_ply(path: str | Path, mesh: dict[str, np.ndarray]) -> Path:
+def write_mesh_ply(path: str | Path, mesh: dict[str, np.ndarray], palette: np.ndarray = PALETTE) -> Path:
     """Binary PLY: vertices with class colours (red green blue), label and the field's colour (rgb_*); faces."""
     from plyfile import PlyData, PlyElement
 
@@ -58,7 +58,7 @@ def write_mesh_ply(path: str | Path, mesh: dict[str, np.ndarray]) -> Path:
     vertex = np.empty(n, dtype=fields)
     for i, axis in enumerate("xyz"):
         vertex[axis] = mesh["vertices"][:, i]
-    cls = PALETTE[mesh["labels"]]
+    cls = palette[mesh["labels"]]
     vertex["red"], vertex["green"], vertex["blue"] = cls[:, 0], cls[:, 1], cls[:, 2]
     vertex["label"] = mesh["labels"].astype(np.uint8)
     rgb = np.clip(mesh["colours"] * 255 + 0.5, 0, 255).astype(np.uint8)

@@ -20,7 +20,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
-from semmap.class_sets import SCANNET20, class_set
+from semmap.class_sets import SCANNET20, check_data_classes, configured_class_set
 from semmap.errors import ConfigError, SemmapError
 from semmap.evaluation.maps import Score2D
 from semmap.mapping.multi_view_stats import accuracy_of
@@ -31,12 +31,6 @@ from semmap.tasks.map_report import write_report
 from semmap.utils.io import atomic_dir, write_json_atomic
 
 log = logging.getLogger(__name__)
-
-
-def data_class_set(cfg: DictConfig):
-    """The class set the maps are built in: the data's (classes=..., scannet20 by default)."""
-    node = cfg.get("classes")
-    return SCANNET20 if node is None else class_set(str(node.name), node.get("path"))
 
 
 def build_scene_maps(configs: dict[str, DictConfig], track, classes=SCANNET20) -> dict:
@@ -122,7 +116,7 @@ def map_scene(cfg: DictConfig, configs: dict, frames, track, label_source, outpu
     scene = frames[0].scene if len(frames) else "?"
     if not chosen.inference:
         raise SemmapError(f"scene {scene}: no inference frames (no frame has a usable pose)")
-    classes = data_class_set(cfg)
+    classes = configured_class_set(cfg)
     maps = build_scene_maps(configs, track, classes)
     grid = GridSettings(float(cfg_map.crop), float(cfg_map.rescale), float(cfg_map.min_depth),
                         float(cfg_map.max_depth))
@@ -172,11 +166,8 @@ def build_and_evaluate(cfg: DictConfig, dataset, output_dir: Path) -> dict:
     configs = map_configs(cfg.map)
     if not dataset.has_labels:
         raise ConfigError(f"data={cfg.data.name} has no ground-truth labels: task=maps evaluates against them")
-    classes = data_class_set(cfg)
-    if getattr(dataset, "classes", SCANNET20.name) != classes.name:
-        raise ConfigError(f"classes={classes.name}: data={cfg.data.name} is labelled in "
-                          f"{getattr(dataset, 'classes', SCANNET20.name)}, so maps of {classes.name} cannot be scored "
-                          "against it")
+    classes = configured_class_set(cfg)
+    check_data_classes(dataset, classes, str(cfg.data.name), "maps")
     label_source = instantiate(cfg.labels.source)
     if hasattr(label_source, "check"):
         label_source.check()

@@ -37,9 +37,13 @@ SUMMARY = (("miou", "rendered mIoU (%)", pct), ("input_miou", "input labels' mIo
            ("frames", "frames", str))
 
 
-def write_renders(path: Path, scores, count: int, max_depth: float) -> Path | None:
-    """Input over rendered colour, depth and semantics for the first `count` held-out frames."""
-    rows = [panel(v, labels, r, max_depth) for v, labels, r in scores.renders[:count]]
+def write_renders(path: Path, scores, count: int, max_depth: float, palette=None) -> Path | None:
+    """Input over rendered colour, depth and semantics for the first `count` held-out frames (class colours of
+    `palette`, ScanNet's by default)."""
+    from semmap.classes import PALETTE
+
+    palette = PALETTE if palette is None else palette
+    rows = [panel(v, labels, r, max_depth, palette) for v, labels, r in scores.renders[:count]]
     if not rows:
         return None
     import matplotlib.pyplot as plt
@@ -78,9 +82,6 @@ def html_report(report: dict) -> str:
 
 
 def run(cfg: DictConfig, output_dir: Path) -> dict:
-    from semmap.class_sets import require_scannet20
-
-    require_scannet20(cfg.get("classes"), "task=semslam")
     t = cfg.task
     progress = bool(t.get("progress", True))
     scene, frames, indices = scene_frames(cfg)
@@ -123,9 +124,10 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     report["mapping"] = OmegaConf.to_container(cfg.mapper.mapping, resolve=True)
     if t.get("mesh", True):
         files["mesh"] = write_mesh_ply(output_dir / "mesh.ply",
-                                       extract_mesh(outcome.field, float(cfg.mapper.mesh_resolution))).name
+                                       extract_mesh(outcome.field, float(cfg.mapper.mesh_resolution)),
+                                       outcome.classes.palette).name
     renders = write_renders(output_dir / "figures" / "renders.png", scores, int(t.figure_frames),
-                            float(cfg.data.max_depth))
+                            float(cfg.data.max_depth), outcome.classes.palette)
     if renders is not None:
         files["figures"].append(str(renders.relative_to(output_dir)))
     if comparison is not None:

@@ -146,9 +146,6 @@ def html(report: dict) -> str:
 
 
 def run(cfg: DictConfig, output_dir: Path) -> dict:
-    from semmap.class_sets import require_scannet20
-
-    require_scannet20(cfg.get("classes"), "task=semslam_ablation")
     progress = bool(cfg.task.get("progress", True))
     scene, frames, indices = scene_frames(cfg)
     probe = instantiate(cfg.labels.source)

@@ -19,7 +19,8 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
-from semmap.classes import CLASS_NAMES, NUM_CLASSES
+from semmap.class_sets import check_data_classes, configured_class_set
+from semmap.classes import NUM_CLASSES
 from semmap.errors import ConfigError, DataError, SemmapError
 from semmap.lit.semslam import FieldViews, SemSLAMModule
 from semmap.neural.batch import FieldView
@@ -36,13 +37,14 @@ from semmap.lit.loggers import build_loggers
 log = logging.getLogger(__name__)
 
 
-def labelled_views(frames, track, label_source, size: tuple[int, int], progress: bool) -> list[FieldView]:
+def labelled_views(frames, track, label_source, size: tuple[int, int], progress: bool,
+                   num_classes: int = NUM_CLASSES) -> list[FieldView]:
     """FieldViews of the frames with a pose, labelled at the frame's size and then resized to size (H, W)."""
     from semmap.tasks.semslam_online import frame_view
 
     views = []
     for i in tqdm(track.valid_indices(), desc="labelling frames", unit="frame", disable=not progress):
-        view = frame_view(frames[i], label_source, size)
+        view = frame_view(frames[i], label_source, size, num_classes)
         view.T_wc = track.T_wc[i].to(torch.float32)
         views.append(view)
     if not views:
@@ -82,12 +84,10 @@ def check_resume(path, field) -> Path:
 
 
 def run(cfg: DictConfig, output_dir: Path) -> dict:
-    from semmap.class_sets import require_scannet20
-
-    require_scannet20(cfg.get("classes"), "task=semslam_fit")
     m = cfg.mapper
     progress = bool(cfg.task.get("progress", True))
     dataset = instantiate(cfg.data.dataset)
+    check_data_classes(dataset, configured_class_set(cfg), str(cfg.data.name), "the Sem-SLAM field's renderings")
     scene = cfg.task.get("scene") or dataset.scenes[0]
     if scene not in dataset.scenes:
         raise ConfigError(f"task.scene={scene} is not a scene of data={cfg.data.name} ({', '.join(dataset.scenes[:5])} ...)")
@@ -96,18 +96,20 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     if hasattr(label_source, "check"):
         label_source.check()
     track = instantiate(cfg.poses.source).run(frames, progress=progress)
-    views = labelled_views(frames, track, label_source, tuple(m.image_size), progress)
+    classes = configured_class_set(cfg)
+    views = labelled_views(frames, track, label_source, tuple(m.image_size), progress, classes.num_classes)
     train_views, held_views = split_views(views, int(m.heldout_every))
     lo, hi = scene_bounds(m, views)
     feature_dim = 0 if train_views[0].features is None else int(train_views[0].features.shape[0])
-    field = instantiate(m.field)(lo=lo, hi=hi, num_classes=NUM_CLASSES, feature_dim=feature_dim)
+    field = instantiate(m.field)(lo=lo, hi=hi, num_classes=classes.num_classes, feature_dim=feature_dim)
     sampling = Sampling(**OmegaConf.to_container(m.sampling, resolve=True))
     weights = LossWeights(**OmegaConf.to_container(m.weights, resolve=True),
                           **OmegaConf.to_container(m.loss, resolve=True))
     meta = {"scene": scene, "data": cfg.data.name, "labels": cfg.labels.name, "poses": cfg.poses.name}
     module = SemSLAMModule(field, sampling, weights, grid_lr=float(m.grid_lr), network_lr=float(m.network_lr),
                            eval_scale=float(m.eval_scale), min_opacity=float(m.min_opacity),
-                           log_images=int(m.log_images), max_depth=float(cfg.data.max_depth), meta=meta)
+                           log_images=int(m.log_images), max_depth=float(cfg.data.max_depth), meta=meta,
+                           classes=classes)
     data = FieldViews(train_views, held_views, int(m.patches), int(m.patch_size), int(cfg.seed or 0))
     ckpt_path = check_resume(cfg.ckpt_path, field) if cfg.get("ckpt_path") else None
 
@@ -128,8 +130,8 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     field.eval()
     scores = score_views(field, held_views, sampling, 1.0, float(m.min_opacity),
                          lambda items: tqdm(items, desc="rendering held-out views", unit="view", disable=not progress))
-    metrics = scores.metrics(list(CLASS_NAMES))
-    mesh_path = write_mesh_ply(output_dir / "mesh.ply", extract_mesh(field, float(m.mesh_resolution)))
+    metrics = scores.metrics(list(classes.names))
+    mesh_path = write_mesh_ply(output_dir / "mesh.ply", extract_mesh(field, float(m.mesh_resolution)), classes.palette)
     steps = module.step_seconds[1:] or module.step_seconds
     report = {"task": "semslam_fit", "scene": scene, "data": cfg.data.name, "labels": cfg.labels.name,
               "poses": cfg.poses.name, "fusion": field.spec["fusion"], "grid": field.spec["grid"],

@@ -17,7 +17,8 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
-from semmap.classes import CLASS_NAMES, NUM_CLASSES
+from semmap.class_sets import SCANNET20, ClassSet, check_data_classes, configured_class_set
+from semmap.classes import NUM_CLASSES
 from semmap.errors import ConfigError, SemmapError
 from semmap.evaluation.trajectory import TrajectoryEvaluationError, compare_trajectories
 from semmap.geometry.se3 import rigid_problem
@@ -35,13 +36,13 @@ log = logging.getLogger(__name__)
 FIXED_POSES = ("gt", "file", "orb")  # pose sources whose poses are taken as given (the tracker is bypassed)
 
 
-def frame_view(frame: RGBDFrame, label_source, size: tuple[int, int]) -> FieldView:
+def frame_view(frame: RGBDFrame, label_source, size: tuple[int, int], num_classes: int = NUM_CLASSES) -> FieldView:
     """The frame as the field sees it at size (H, W), its own pose kept for evaluation only."""
     if frame.depth is None or not bool((frame.depth > 0).any()):
         raise SemmapError(f"frame {frame.scene}/{frame.frame_id} has no depth: Sem-SLAM needs RGB-D frames")
     pred = label_source(frame)
-    if pred.probs.shape[0] != NUM_CLASSES:
-        raise ConfigError(f"the label source gives {pred.probs.shape[0]} classes; the data has {NUM_CLASSES}")
+    if pred.probs.shape[0] != num_classes:
+        raise ConfigError(f"the label source gives {pred.probs.shape[0]} classes; the data has {num_classes}")
     T = frame.T_wc.to(torch.float32) if frame.T_wc is not None else torch.eye(4)
     view = FieldView(frame.rgb, frame.depth[0], pred.probs, pred.labelled, frame.intrinsics.K.to(torch.float32), T,
                      pred.features, frame.label, f"{frame.scene}/{frame.frame_id}")
@@ -85,6 +86,7 @@ def settings_from(m: DictConfig) -> tuple[Sampling, LossWeights, TrackingSetting
 def scene_frames(cfg: DictConfig):
     """(scene name, its frames) from data and task.scene / task.frames (the first N frames)."""
     dataset = instantiate(cfg.data.dataset)
+    check_data_classes(dataset, configured_class_set(cfg), str(cfg.data.name), "the Sem-SLAM field's renderings")
     scenes = list(dataset.scenes)
     if not scenes:
         raise ConfigError(f"data={cfg.data.name} holds no scenes")
@@ -111,6 +113,7 @@ class OnlineOutcome:
     wall_seconds: float
     bounds: tuple
     records: list[FrameRecord] = dc_field(default_factory=list)
+    classes: ClassSet = SCANNET20
 
 
 def run_online(cfg: DictConfig, frames, indices: list[int], label_source, *, weights: LossWeights | None = None,
@@ -137,11 +140,13 @@ def run_online(cfg: DictConfig, frames, indices: list[int], label_source, *, wei
                           f"not poses={cfg.poses.name}")
     first_frame = frames[indices[0]]
     T0 = fixed[0].to(torch.float32) if fixed is not None else first_pose(cfg, first_frame)
-    first = frame_view(first_frame, label_source, size)
+    classes = configured_class_set(cfg)
+    first = frame_view(first_frame, label_source, size, classes.num_classes)
     lo, hi = online_bounds(m, first, T0)
     feature_dim = 0 if first.features is None else int(first.features.shape[0])
     field_kwargs = {"fusion": fusion} if fusion else {}
-    field = instantiate(m.field, **field_kwargs)(lo=lo, hi=hi, num_classes=NUM_CLASSES, feature_dim=feature_dim)
+    field = instantiate(m.field, **field_kwargs)(lo=lo, hi=hi, num_classes=classes.num_classes,
+                                                        feature_dim=feature_dim)
     slam = OnlineSLAM(field, sampling, weights, mapping, None if fixed is not None else tracking,
                       float(m.grid_lr), float(m.network_lr), int(cfg.seed or 0))
     truth, stamps, heldout = [], [], []
@@ -150,7 +155,7 @@ def run_online(cfg: DictConfig, frames, indices: list[int], label_source, *, wei
     try:
         for k, i in enumerate(bar):
             frame = first_frame if k == 0 else frames[i]
-            view = first if k == 0 else frame_view(frame, label_source, size)
+            view = first if k == 0 else frame_view(frame, label_source, size, classes.num_classes)
             T_given = T0 if k == 0 else (None if fixed is None else fixed[k])
             if fixed is not None and T_given is None:
                 log.warning("frame %s/%s has no pose from poses=%s: skipped", frame.scene, frame.frame_id,
@@ -182,7 +187,7 @@ def run_online(cfg: DictConfig, frames, indices: list[int], label_source, *, wei
     reference = Trajectory(torch.tensor([stamps[j] for j in have], dtype=torch.float64),
                            torch.stack([truth[j].double() for j in have]) if have else torch.zeros(0, 4, 4))
     return OnlineOutcome(field, slam, heldout, estimate, reference, busy, time.perf_counter() - started,
-                         (lo.tolist(), hi.tolist()), slam.records)
+                         (lo.tolist(), hi.tolist()), slam.records, classes)
 
 
 def trajectory_of(slam: OnlineSLAM, stamps: list[float]) -> Trajectory:
@@ -211,7 +216,7 @@ def scores_of(outcome: OnlineOutcome, m: DictConfig, progress: bool) -> ViewScor
 
 def figures_of(outcome: OnlineOutcome, scores: ViewScores) -> dict:
     """The report's figures in one row: mIoU and its input, depth L1, PSNR, ATE (filled by the caller)."""
-    metrics = scores.metrics(list(CLASS_NAMES))
+    metrics = scores.metrics(list(outcome.classes.names))
     records = outcome.records
     tracked = [r for r in records if r.tracked]
     frames = len(records)

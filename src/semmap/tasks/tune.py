@@ -20,6 +20,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
+from semmap.class_sets import check_data_classes, configured_class_set
 from semmap.errors import ConfigError, DataError, SemmapError
 from semmap.models.checkpoint import load_segmenter
 from semmap.pipeline import evenly
@@ -64,9 +65,12 @@ def source_factory(cfg: DictConfig):
     """make(ckpt_path, I) -> the segmenter label source with crf.backend's refiner at I iterations."""
     from semmap.labels.segmenter import SegmenterLabels
 
+    classes = configured_class_set(cfg)  # the data's: each checkpoint's mapped to it where a mapping is known
+
     def make(path: str, iterations: int):
         refine = instantiate(cfg.crf.refiner, iterations=iterations) if iterations > 0 else None
-        return SegmenterLabels(path, refine, iterations, device=str(cfg.device))
+        return SegmenterLabels(path, refine, iterations, device=str(cfg.device), classes=classes.name,
+                               classes_path=cfg.classes.get("path") if cfg.get("classes") else None)
 
     return make
 
@@ -268,9 +272,6 @@ def tuned_config(chosen: dict, paths: dict[float, str], report_path: Path) -> st
 def run(cfg: DictConfig, output_dir: Path) -> dict:
     import torch
 
-    from semmap.class_sets import require_scannet20
-
-    require_scannet20(cfg.get("classes"), "task=tune")
     if cfg.task.get("threads"):
         torch.set_num_threads(int(cfg.task.threads))
     output_dir = Path(output_dir)
@@ -288,6 +289,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     dataset = instantiate(cfg.data.dataset)
     if not dataset.has_labels:
         raise ConfigError(f"data={cfg.data.name} has no ground-truth labels: task=tune scores settings against them")
+    check_data_classes(dataset, configured_class_set(cfg), str(cfg.data.name), "the tuner's maps")
     first = widths[0]
     scenes = choose_scenes(cfg.task, dataset, _Split(metas[first], paths[first]))
     pool = FramePool(dataset, scenes)

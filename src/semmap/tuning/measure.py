@@ -84,7 +84,7 @@ def single_view_map(frames: list[RGBDFrame], poses: list, source, grid: GridSett
                                                                                                 list[dict]]:
     """The single-view map of frames (one scene) with their poses, built as task=maps builds it, and the label
     source's last_ms of each frame (its network and CRF times, between the map's own work as in a real run)."""
-    observer = Observer(source, grid, NUM_CLASSES)
+    observer = Observer(source, grid, getattr(getattr(source, "classes", None), "num_classes", NUM_CLASSES))
     times: list[dict] = []
 
     def observations():
