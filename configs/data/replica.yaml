@@ -15,3 +15,5 @@ dataset:
   image_size: ${data.image_size}
   camera: ${data.camera}
   label_map: ${data.label_map}
+  classes: ${classes.name}          # the label map's class ids are of this set (classes=...)
+  num_classes: ${classes.num_classes}

@@ -235,12 +235,10 @@ def read_scene_list(path: str | Path) -> list[str]:
     return names
 
 
-def check_class_ids(label: np.ndarray, path: Path) -> np.ndarray:
-    """Refuse label images whose values are not class ids 0..20 (they need a label map)."""
-    from semmap.classes import NUM_CLASSES
-
-    if label.size and (label.min() < 0 or label.max() >= NUM_CLASSES):
-        raise DataError(path, f"label values {label.min()}..{label.max()} are not class ids 0..{NUM_CLASSES - 1}; "
+def check_class_ids(label: np.ndarray, path: Path, num_classes: int = 21) -> np.ndarray:
+    """Refuse label images whose values are not class ids 0..num_classes-1 (they need a label map)."""
+    if label.size and (label.min() < 0 or label.max() >= num_classes):
+        raise DataError(path, f"label values {label.min()}..{label.max()} are not class ids 0..{num_classes - 1}; "
                               "give a label map (data.label_map) for this dataset")
     return label
 

@@ -54,8 +54,10 @@ class ReplicaDataset(RGBDDataset):
     name = "replica"
 
     def __init__(self, root, scenes=None, every_n: int = 1, image_size=None, camera: dict | None = None,
-                 label_map: str | Path | None = None):
+                 label_map: str | Path | None = None, classes: str = "scannet20", num_classes: int = 21):
         self.root = require_dir(root, "Replica root")
+        # the label map's class ids are of the class set the run names (classes=...): checked against its size
+        self.classes, self.num_classes = str(classes), int(num_classes)
         self.label_lut = None if label_map is None else read_label_csv(Path(label_map))
         skipped: Counter = Counter()
         records = []
@@ -93,7 +95,7 @@ class ReplicaDataset(RGBDDataset):
             label = read_label_png(record.files["label"], (K.height, K.width))
             if self.label_lut is not None:
                 label = np.where(label < len(self.label_lut), self.label_lut[np.minimum(label, len(self.label_lut) - 1)], 0)
-            label = check_class_ids(label, record.files["label"])
+            label = check_class_ids(label, record.files["label"], self.num_classes)
         return make_frame(rgb, depth.astype(np.float32) / self.depth_scale[record.scene], K, record, label)
 
 
