@@ -1,11 +1,13 @@
-"""Dense CRF at 640x480 with 21 labels: ms for I = 0, 1, 3, 5 of pydensecrf and the fast backend, in one run.
+"""Dense CRF at 640x480 with 21 labels, as a user runs it: a new real frame every call, I = 0, 1, 3, 5, the fast
+backend against pydensecrf on the same frames in the same run.
 
-The frame is a real NYUv2 frame (../shared/data) with unaries made from its ground truth (coarse, blurred and
-corrupted near edges), or a synthetic frame where the shared data is absent. Times are minima (`ms_min`) and
-medians (`ms`) of repeated calls on warm refiners, the variants taking turns so that load from other jobs on a
-shared machine falls on all alike (the fast backend keeps its spatial kernel per image size; its first call,
-which builds it, is `fast_cold_ms`). The fast backend is timed with torch's threads and with one thread, and on
-the GPU when there is one. Agreement: pixels with the same refined label as pydensecrf's.
+Frames: the 50 real 7-Scenes colour frames of ../shared/data (each call a different one, so the bilateral lattice
+is built anew every call, as in a live run), with unaries shaped like a segmenter's upsampled 1/8 output
+(semmap.refine.synthetic.coarse_probs of the real NYUv2 frame's ground truth, a new noise draw per frame). The
+backends take turns on each frame (their order alternating) so that load from other jobs falls on both alike.
+Figures: the median ms per frame of each backend, the median of the per-frame ratios pydensecrf / fast, the load
+average beside them, and label agreement with pydensecrf (mean over frames). The accuracy gain of each backend is
+measured on the NYUv2 frame against its own labels. Without ../shared/data, synthetic frames stand in.
 """
 
 from __future__ import annotations
@@ -21,53 +23,58 @@ from semmap.refine import FastDenseCRF, PyDenseCRF, labels
 from semmap.refine.synthetic import coarse_probs
 
 ITERATIONS = (0, 1, 3, 5)
-REPEATS = 7
-GOAL_MS = 300.0
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "nyudv2_multitask_refinenet"
+FRAMES = 10        # new frames per I (the timed calls of each backend)
+GOAL_RATIO = 5.0   # the speed issue's goal: the fast backend at 5x pydensecrf at I = 5 on new frames
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 
-def load_frame():
-    if SHARED.is_dir():
+def label_frame():
+    """(label (H,W), rgb uint8 (H,W,3), what) of the real NYUv2 frame, or a synthetic one without shared data."""
+    if (SHARED / "nyudv2_multitask_refinenet").is_dir():
         from semmap.data.nyu import NYUDataset
 
-        frame, source = NYUDataset(SHARED)[0], "NYUv2 frame (real), unaries from its ground truth"
+        frame, what = NYUDataset(SHARED / "nyudv2_multitask_refinenet")[0], "NYUv2 frame (real)"
     else:
         from semmap.data.synthetic import SyntheticScenes
 
-        frame, source = SyntheticScenes(progress=False)[0], "synthetic frame, unaries from its ground truth"
+        frame, what = SyntheticScenes(progress=False)[0], "synthetic frame"
     rgb = (frame.rgb.permute(1, 2, 0) * 255).round().to(torch.uint8).contiguous()
-    return coarse_probs(frame.label, seed=0), rgb, frame.label, f"{source}: {frame.scene}/{frame.frame_id}"
+    return frame.label, rgb, f"{what} {frame.scene}/{frame.frame_id}"
 
 
-def one_call(refine, probs, rgb, threads=None, sync=None) -> tuple[float, torch.Tensor]:
+def new_frames(label: torch.Tensor, count: int) -> tuple[list[tuple[torch.Tensor, torch.Tensor]], str]:
+    """`count` (probs (C,H,W), rgb uint8 (H,W,3)) pairs, each of another real colour image at the label's size."""
+    import cv2
+
+    from semmap.utils.io import read_rgb
+
+    H, W = label.shape
+    paths = sorted((SHARED / "7scenes_tsdf_fusion_python" / "data").glob("frame-*.color.jpg"))
+    if paths:
+        step = max(1, len(paths) // count)
+        images = [cv2.resize(read_rgb(p), (W, H), interpolation=cv2.INTER_AREA) for p in paths[::step][:count]]
+        what = f"{len(images)} real 7-Scenes frames (every {step}th)"
+    else:
+        from semmap.data.synthetic import SyntheticScenes
+
+        data = SyntheticScenes(progress=False, image_size=(H, W))
+        images = [(data[i].rgb.permute(1, 2, 0) * 255).round().to(torch.uint8).numpy() for i in range(count)]
+        what = f"{count} synthetic frames"
+    frames = [(coarse_probs(label, seed=k), torch.from_numpy(image).contiguous()) for k, image in enumerate(images)]
+    return frames, what
+
+
+def timed(refine, probs, rgb, threads=None) -> tuple[float, torch.Tensor]:
     """(ms, refined probs) of one call, with torch's threads set to `threads` for it when given."""
     saved = torch.get_num_threads()
     if threads:
         torch.set_num_threads(threads)
     try:
-        if sync:
-            sync()
         start = time.perf_counter()
         out = refine(probs, rgb)
-        if sync:
-            sync()
         return 1000 * (time.perf_counter() - start), out
     finally:
         torch.set_num_threads(saved)
-
-
-def interleaved(variants: dict, probs, rgb) -> tuple[dict, dict, dict]:
-    """Time each variant {name: (refine, threads)} REPEATS times, taking turns so that load from other jobs
-    falls on all alike, after one warm-up call each. -> (median ms, min ms, last output) by name."""
-    times = {name: [] for name in variants}
-    outs = {}
-    for name, (refine, threads) in variants.items():
-        one_call(refine, probs, rgb, threads)
-    for _ in range(REPEATS):
-        for name, (refine, threads) in variants.items():
-            ms, outs[name] = one_call(refine, probs, rgb, threads)
-            times[name].append(ms)
-    return ({k: statistics.median(v) for k, v in times.items()}, {k: min(v) for k, v in times.items()}, outs)
 
 
 def accuracy(pred, label) -> float:
@@ -76,63 +83,63 @@ def accuracy(pred, label) -> float:
 
 
 def run() -> dict:
-    probs, rgb, label, source = load_frame()
+    label, nyu_rgb, label_source = label_frame()
+    frames, frame_source = new_frames(label, FRAMES)
     threads = torch.get_num_threads()
-    base_acc = accuracy(labels(probs), label)
-    result = {"frame": source, "image_size": list(rgb.shape[:2]), "labels": probs.shape[0], "threads": threads,
-              "load_average_at_start": list(os.getloadavg()),
-              "iterations": list(ITERATIONS), "repeats": REPEATS, "ms": {}, "ms_min": {}, "agreement": {},
-              "acc_gain": {"pydensecrf": {}, "fast": {}}}
-    ms = {"pydensecrf": {}, "fast": {}, "fast_1thread": {}}
-    ms_min = {k: {} for k in ms}
+    result = {"frames": frame_source, "unaries": f"coarse_probs of the {label_source} ground truth",
+              "image_size": list(label.shape), "labels": int(frames[0][0].shape[0]), "threads": threads,
+              "iterations": list(ITERATIONS), "frames_per_iteration": len(frames), "ms": {}, "ratio": {},
+              "agreement": {}, "acc_gain": {"pydensecrf": {}, "fast": {}}, "load_average": {}}
     cold = FastDenseCRF(iterations=5)
-    start = time.perf_counter()
-    cold(probs, rgb)
-    result["fast_cold_ms"] = 1000 * (time.perf_counter() - start)
+    result["fast_cold_ms"] = timed(cold, *frames[0])[0]  # builds the spatial kernel of this image size
+    names = ("pydensecrf", "fast", "fast_1thread")
+    ms = {name: {} for name in names}
+    nyu_probs = coarse_probs(label, seed=0)
+    base = labels(nyu_probs)
     for I in ITERATIONS:
-        med, low, outs = interleaved({"pydensecrf": (PyDenseCRF(iterations=I), None),
-                                      "fast": (FastDenseCRF(iterations=I), None),
-                                      "fast_1thread": (FastDenseCRF(iterations=I), 1)}, probs, rgb)
-        for name in med:
-            ms[name][I], ms_min[name][I] = med[name], low[name]
-        lr, lf = labels(outs["pydensecrf"]), labels(outs["fast"])
-        ref = outs["pydensecrf"]
-        result["agreement"][I] = float((lr == lf).float().mean())
-        result["acc_gain"]["pydensecrf"][I] = accuracy(lr, label) - base_acc
-        result["acc_gain"]["fast"][I] = accuracy(lf, label) - base_acc
-    if torch.cuda.is_available():
-        ms["fast_cuda"], ms_min["fast_cuda"] = {}, {}
-        gpu_probs, gpu_rgb = probs.cuda(), rgb.cuda()
-        for I in ITERATIONS:
-            crf = FastDenseCRF(iterations=I, device="cuda")
-            one_call(crf, gpu_probs, gpu_rgb, sync=torch.cuda.synchronize)
-            runs = [one_call(crf, gpu_probs, gpu_rgb, sync=torch.cuda.synchronize) for _ in range(REPEATS)]
-            ms["fast_cuda"][I], ms_min["fast_cuda"][I] = statistics.median(r[0] for r in runs), min(r[0] for r in runs)
-            out = runs[-1][1]
-        result["cuda_device"] = torch.cuda.get_device_name()
-        result["agreement_cuda_I5"] = float((labels(out.cpu()) == labels(ref)).float().mean())
-    result["ms"], result["ms_min"] = ms, ms_min
-    best = {I: min(ms_min["fast"][I], ms_min["fast_1thread"][I]) for I in ITERATIONS}
-    speedup = {I: ms_min["pydensecrf"][I] / best[I] for I in ITERATIONS if I > 0}
-    result["speedup_fast_vs_pydensecrf"] = speedup  # best of the fast variants against pydensecrf, minima
-    fast5 = best[5]
-    result["goal_fast_I5_under_300ms"] = fast5 < GOAL_MS
-    summary = [f"{source}, {rgb.shape[1]}x{rgb.shape[0]}, {probs.shape[0]} labels, torch threads {threads}, "
-               f"load average at start {result['load_average_at_start'][0]:.2f} (other jobs on the machine)",
-               "ms, min (median) of %d interleaved calls  I: " % REPEATS + "  ".join(f"{I:>15d}" for I in ITERATIONS)]
-    for name, by_i in ms.items():
-        summary.append(f"  {name:>14s}: " + "  ".join(f"{ms_min[name][I]:7.1f} ({by_i[I]:6.1f})"
-                                                      for I in ITERATIONS))
-    summary.append("  agreement     : " + "  ".join(f"{100 * result['agreement'][I]:6.2f}%" for I in ITERATIONS))
-    summary.append("  acc gain pts  : pydensecrf " + " ".join(f"{100 * v:+.2f}" for v in
-                                                               result["acc_gain"]["pydensecrf"].values())
+        variants = {"pydensecrf": (PyDenseCRF(iterations=I), None), "fast": (FastDenseCRF(iterations=I), None),
+                    "fast_1thread": (FastDenseCRF(iterations=I), 1)}
+        for refine, t in variants.values():  # one warm-up call each, on a frame not timed below
+            timed(refine, *frames[-1], threads=t)
+        times = {name: [] for name in names}
+        agree = []
+        for k, (probs, rgb) in enumerate(frames):
+            order = names if k % 2 == 0 else names[::-1]
+            outs = {}
+            for name in order:
+                refine, t = variants[name]
+                elapsed, outs[name] = timed(refine, probs, rgb, threads=t)
+                times[name].append(elapsed)
+            agree.append(float((labels(outs["pydensecrf"]) == labels(outs["fast"])).float().mean()))
+        for name in names:
+            ms[name][I] = statistics.median(times[name])
+        best = [min(f, f1) for f, f1 in zip(times["fast"], times["fast_1thread"])]
+        result["ratio"][I] = statistics.median(p / b for p, b in zip(times["pydensecrf"], best))
+        result["agreement"][I] = statistics.fmean(agree)
+        result["load_average"][I] = os.getloadavg()[0]
+        for name in ("pydensecrf", "fast"):
+            refined = labels(variants[name][0](nyu_probs, nyu_rgb))
+            result["acc_gain"][name][I] = accuracy(refined, label) - accuracy(base, label)
+    result["ms"] = ms
+    result["goal_ratio_I5"] = GOAL_RATIO
+    result["meets_goal_I5"] = result["ratio"][5] >= GOAL_RATIO and result["agreement"][5] >= 0.99
+    summary = [f"{frame_source} at {label.shape[1]}x{label.shape[0]}, {result['labels']} labels, unaries from the "
+               f"{label_source} ground truth; torch threads {threads}",
+               f"median ms per new frame ({len(frames)} frames per I, backends in turn)  I: "
+               + "  ".join(f"{I:>7d}" for I in ITERATIONS)]
+    for name in names:
+        summary.append(f"  {name:>14s}: " + "  ".join(f"{ms[name][I]:7.1f}" for I in ITERATIONS))
+    summary.append("  pydensecrf / fast (median of per-frame ratios, best thread setting): "
+                   + "  ".join(f"I={I}: {result['ratio'][I]:.2f}x" for I in ITERATIONS if I > 0))
+    summary.append("  agreement with pydensecrf: " + "  ".join(f"{100 * result['agreement'][I]:.2f}%"
+                                                             for I in ITERATIONS))
+    summary.append("  accuracy gain on the NYUv2 frame, points: pydensecrf "
+                   + " ".join(f"{100 * v:+.2f}" for v in result["acc_gain"]["pydensecrf"].values())
                    + " | fast " + " ".join(f"{100 * v:+.2f}" for v in result["acc_gain"]["fast"].values()))
-    verdict = "under" if fast5 < GOAL_MS else "NOT under"
-    summary.append(f"fast at I=5 (best of its thread settings, min): {fast5:.0f} ms ({verdict}"
-                   f" the {GOAL_MS:.0f} ms goal), {speedup[5]:.2f}x pydensecrf; first call (builds the spatial kernel) "
-                   f"{result['fast_cold_ms']:.0f} ms")
-    if "fast_cuda" in ms:
-        summary.append(f"fast on {result['cuda_device']}: I=5 {ms['fast_cuda'][5]:.1f} ms, "
-                       f"agreement with pydensecrf {100 * result['agreement_cuda_I5']:.2f}%")
+    summary.append("  load average (1 min) after each I: "
+                   + " ".join(f"{v:.2f}" for v in result["load_average"].values())
+                   + f"; first fast call (builds the spatial kernel) {result['fast_cold_ms']:.0f} ms")
+    summary.append(f"goal at I=5: {GOAL_RATIO:.0f}x pydensecrf at >= 99% agreement: "
+                   + ("met" if result["meets_goal_I5"] else f"not met ({result['ratio'][5]:.2f}x)"))
     result["summary"] = summary
     return result
