@@ -69,14 +69,19 @@ def test_ade20k_layout_is_read_with_its_150_classes(tmp_path):
 
 
 @pytest.mark.slow
+def train_on_ade20k(experiment: str, root, out, steps: int, batch: int, *extra: str):
+    """train.py experiment=... on the ADE20K-layout fixture for a few steps of 48x48 crops."""
+    return run_main("train.py", [f"experiment={experiment}", f"data.root={root}", "datamodule.crop_size=[48,48]",
+                                 "datamodule.num_workers=0", f"datamodule.batch_size={batch}",
+                                 f"trainer.max_steps={steps}", f"trainer.val_check_interval={steps}",
+                                 "trainer.enable_progress_bar=false", *extra, f"output_dir={out}"])
+
+
 def test_pspnet_trains_on_ade20k_classes_and_exports_a_channel_per_class(tmp_path, seven_scenes):
     root = tmp_path / "ADEChallengeData2016"
     write_ade20k(root, [(64, 80), (56, 88)])
     out = tmp_path / "train"
-    result = run_main("train.py", ["experiment=pspnet_mbv2_ade20k", f"data.root={root}", "datamodule.crop_size=[48,48]",
-                                   "datamodule.num_workers=0", "datamodule.batch_size=4", "trainer.max_steps=4",
-                                   "trainer.val_check_interval=4", "trainer.enable_progress_bar=false",
-                                   "module.log_images=1", f"output_dir={out}"])
+    result = train_on_ade20k("pspnet_mbv2_ade20k", root, out, 4, 4, "module.log_images=1")
     assert result.code == 0, result.stderr[-3000:]
     report = json.loads((out / "report.json").read_text())
     assert report["model"]["num_classes"] == 151 and report["model"]["in_channels"] == 3
@@ -131,10 +136,7 @@ def test_pspnet_trains_on_ade20k_classes_and_exports_a_channel_per_class(tmp_pat
 
     # the paper's Table I on the ADE20K layout: the MobileNetV2-PSPNet beside PSPNet-50, on the same frames
     r50 = tmp_path / "r50"
-    result = run_main("train.py", ["experiment=pspnet50_ade20k", f"data.root={root}", "datamodule.crop_size=[48,48]",
-                                   "datamodule.num_workers=0", "datamodule.batch_size=2", "trainer.max_steps=1",
-                                   "trainer.val_check_interval=1", "trainer.enable_progress_bar=false",
-                                   "logger=csv", f"output_dir={r50}"])
+    result = train_on_ade20k("pspnet50_ade20k", root, r50, 1, 2, "logger=csv")
     assert result.code == 0, result.stderr[-3000:]
     table = tmp_path / "table"
     result = run_main("evaluate.py", ["task=compare_models", f"ckpt_paths=[{ckpt},{r50 / 'checkpoints' / 'last.ckpt'}]",
