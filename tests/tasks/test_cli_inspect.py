@@ -48,6 +48,27 @@ def test_inspect_scannet_counts_skips_and_classes(tmp_path, scannet_root):
     assert set(report["class_pixels"]) >= {"unlabelled", "wall", "otherfurniture"}
 
 
+def test_inspect_counts_pixels_in_the_datas_own_class_set(tmp_path, scannet_root, ade20k_root):
+    """ScanNet data read as nyu40 (its TSV's nyu40id column), and ADE20K in its 150 classes: the same pixels,
+    counted by the names of the set the labels are in."""
+    runs = {}
+    for name, overrides in (("scannet20", []), ("nyu40", ["classes=nyu40"])):
+        run = evaluate("task=inspect", "data=scannet", f"data.root={scannet_root}", *overrides,
+                       f"output_dir={tmp_path / name}")
+        assert run.returncode == 0, run.stderr
+        runs[name] = json.loads((tmp_path / name / "report.json").read_text())
+    assert runs["nyu40"]["classes"] == "nyu40" and len(runs["nyu40"]["class_pixels"]) == 41
+    assert sum(runs["nyu40"]["class_pixels"].values()) == sum(runs["scannet20"]["class_pixels"].values())
+    assert runs["nyu40"]["class_pixels"]["wall"] == runs["scannet20"]["class_pixels"]["wall"]
+    run = evaluate("task=inspect", "data=ade20k", f"data.root={ade20k_root}", f"output_dir={tmp_path / 'ade'}")
+    assert run.returncode == 0, run.stderr
+    ade = json.loads((tmp_path / "ade" / "report.json").read_text())
+    assert ade["classes"] == "ade20k" and len(ade["class_pixels"]) == 151 and "flag" in ade["class_pixels"]
+    sizes = ade.get("image_sizes") or {"x".join(map(str, ade["image_size"])): ade["frames"]}
+    pixels = sum(int(h) * int(w) * n for (h, w), n in ((k.split("x"), n) for k, n in sizes.items()))
+    assert sum(ade["class_pixels"].values()) == pixels  # every pixel of every image, 0 = other included
+
+
 def test_inspect_selected_scenes(tmp_path, scannet_root):
     run = evaluate("task=inspect", "data=scannet", f"data.root={scannet_root}", "data.scenes=[scene0000_00]",
                    f"output_dir={tmp_path}")

@@ -8,16 +8,17 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from semmap.classes import CLASS_NAMES, NUM_CLASSES
+from semmap.classes import CLASS_NAMES
 from semmap.data.base import RGBDDataset
 
 DEPTH_BIN_M = 0.001  # median of depth from a 1 mm histogram
 DEPTH_BINS = 100_000  # up to 100 m
 
 
-def summarize(dataset: RGBDDataset, progress: bool | None = None) -> dict:
-    """Read every frame once; returns the report fields of `task=inspect`. progress None: a bar on a terminal."""
-    class_pixels = torch.zeros(NUM_CLASSES, dtype=torch.int64)
+def summarize(dataset: RGBDDataset, progress: bool | None = None, names=CLASS_NAMES) -> dict:
+    """Read every frame once; returns the report fields of `task=inspect`, pixels per class by `names` (the data's
+    class set). progress None: a bar on a terminal."""
+    class_pixels = torch.zeros(len(names), dtype=torch.int64)
     depth_hist = torch.zeros(DEPTH_BINS, dtype=torch.int64)
     depth_min, depth_max = float("inf"), 0.0
     sizes: Counter = Counter()
@@ -34,7 +35,7 @@ def summarize(dataset: RGBDDataset, progress: bool | None = None) -> dict:
             depth_hist += torch.bincount(bins, minlength=DEPTH_BINS)
         if frame.label is not None:
             labelled += 1
-            class_pixels += torch.bincount(frame.label.reshape(-1), minlength=NUM_CLASSES)
+            class_pixels += torch.bincount(frame.label.reshape(-1), minlength=len(names))[:len(names)]
     total = int(depth_hist.sum())
     median = None
     if total:
@@ -52,7 +53,7 @@ def summarize(dataset: RGBDDataset, progress: bool | None = None) -> dict:
         "depth_m": {"min": depth_min if total else None, "median": median, "max": depth_max if total else None,
                     "valid_fraction": total / max(1, sum(h * w * n for (h, w), n in sizes.items()))},
         "labelled_frames": labelled,
-        "class_pixels": {CLASS_NAMES[i]: int(class_pixels[i]) for i in range(NUM_CLASSES)},
+        "class_pixels": {names[i]: int(class_pixels[i]) for i in range(len(names))},
     }
     if len(sizes) > 1:
         report["image_sizes"] = {f"{h}x{w}": n for (h, w), n in sizes.items()}

@@ -30,7 +30,8 @@ def class_legend(fig, classes, names=CLASS_NAMES, palette=PALETTE) -> None:
         fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 7), fontsize=8, frameon=False)
 
 
-def contact_sheet(frames: list[RGBDFrame], path: str | Path, max_depth: float | None = None) -> Path:
+def contact_sheet(frames: list[RGBDFrame], path: str | Path, max_depth: float | None = None, names=CLASS_NAMES,
+                  palette=PALETTE) -> Path:
     """One row per frame: colour, depth (0 = no reading, black), labels in the class colours."""
     has_labels = any(f.label is not None for f in frames)
     cols = 3 if has_labels else 2
@@ -47,7 +48,7 @@ def contact_sheet(frames: list[RGBDFrame], path: str | Path, max_depth: float | 
         fig.colorbar(im, ax=row[1], fraction=0.035, pad=0.02, label="m")
         if has_labels:
             if frame.label is not None:
-                row[2].imshow(colorize(frame.label))
+                row[2].imshow(colorize(frame.label, palette))
                 present |= set(frame.label.unique().tolist())
             else:
                 row[2].text(0.5, 0.5, "no labels", ha="center", va="center")
@@ -55,7 +56,7 @@ def contact_sheet(frames: list[RGBDFrame], path: str | Path, max_depth: float | 
             ax.axis("off")
     for ax, title in zip(axes[0], ("colour", "depth", "labels")):
         ax.set_title(ax.get_title() + ("\n" if ax.get_title() else "") + title, fontsize=9)
-    class_legend(fig, sorted(present))
+    class_legend(fig, sorted(present), names, palette)
     fig.tight_layout(rect=(0, 0.05 if has_labels else 0, 1, 1))
     return save_figure(fig, path)
 

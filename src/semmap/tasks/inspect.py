@@ -7,6 +7,7 @@ from pathlib import Path
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
+from semmap.class_sets import class_set, configured_class_set
 from semmap.data.inspect import sample_indices, summarize
 from semmap.evaluation.figures import contact_sheet
 from semmap.utils.io import write_json_atomic
@@ -34,10 +35,14 @@ def format_summary(report: dict) -> str:
 
 def run(cfg: DictConfig, output_dir: Path) -> dict:
     dataset = instantiate(cfg.data.dataset)
-    report = summarize(dataset, cfg.task.get("progress"))  # null: a progress bar where stderr is a terminal
+    classes = configured_class_set(cfg)  # the histogram is in the data's own class set (ADE20K's for data=ade20k)
+    if getattr(dataset, "classes", classes.name) != classes.name:
+        classes = class_set(dataset.classes)
+    # progress null: a progress bar where stderr is a terminal
+    report = {**summarize(dataset, cfg.task.get("progress"), classes.names), "classes": classes.name}
     frames = [dataset[i] for i in sample_indices(len(dataset), int(cfg.task.sheet_frames))]
     if frames:
-        sheet = contact_sheet(frames, output_dir / "contact_sheet.png")
+        sheet = contact_sheet(frames, output_dir / "contact_sheet.png", names=classes.names, palette=classes.palette)
         report["contact_sheet"] = sheet.name
     write_json_atomic(output_dir / "report.json", report)
     print(format_summary(report))
