@@ -62,9 +62,8 @@ def test_predictions_are_written_resumed_and_refused_when_settings_change(checkp
     assert report["written"] == 1 and report["resumed"] and (out / SCENE / f"{ids[1]}.png").read_bytes() == first
 
     # other settings into the same folder: one line naming what differs, and nothing touched
-    def written():  # the predictions and predict.json (config.yaml, .hydra/ and the log record every run's request)
-        return {p: p.stat().st_mtime_ns for p in out.rglob("*")
-                if ".hydra" not in p.parts and p.suffix != ".log" and p.name != "config.yaml"}
+    def written():  # the predictions, predict.json and config.yaml (.hydra/ and the log record every run's request)
+        return {p: p.stat().st_mtime_ns for p in out.rglob("*") if ".hydra" not in p.parts and p.suffix != ".log"}
 
     before = written()
     other = predict(checkpoint, out, "crf.iterations=2", "task.probs=true")

@@ -133,7 +133,12 @@ def run_task(cfg: DictConfig):
         out = output_dir()
         out.mkdir(parents=True, exist_ok=True)
         OmegaConf.resolve(cfg)
-        write_text_atomic(out / "config.yaml", OmegaConf.to_yaml(cfg))
+        # a new folder gets its config.yaml at the start; a rerun into a folder that has one replaces it only once
+        # the run succeeds, so a rerun that is refused or fails leaves the folder described as it was
+        config_path, config_text = out / "config.yaml", OmegaConf.to_yaml(cfg)
+        rerun = config_path.exists()
+        if not rerun:
+            write_text_atomic(config_path, config_text)
         if OmegaConf.select(cfg, "extras.print_config", default=False):
             print(config_tree(cfg), flush=True)
         if "seed" in cfg and cfg.seed is not None:
@@ -142,6 +147,8 @@ def run_task(cfg: DictConfig):
             lightning.seed_everything(int(cfg.seed), workers=True, verbose=False)
         task: Callable = instantiate(cfg.task.run)
         report = task(cfg, out)
+        if rerun:
+            write_text_atomic(config_path, config_text)
         metric = OmegaConf.select(cfg, "optimized_metric", default=None)
         return report if metric is None else metric_value(report, str(metric))
     except Exception as error:  # noqa: BLE001 - user errors become one line; bugs keep their traceback
