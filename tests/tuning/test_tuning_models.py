@@ -104,6 +104,9 @@ def test_timing_models_recover_known_times_and_the_crf_is_zero_without_iteration
         assert lo < hi
     assert len(report["net"]["coef"]) == 6 and len(report["crf"]["coef"]) == 9
     assert report["net"]["crf_slowdown"] == pytest.approx(0.0, abs=0.02)
+    # network + CRF as one prediction, checked as one on the held-out settings with a CRF: both noises together
+    assert report["total"]["rmse_ms"] == pytest.approx(0.3 * math.sqrt(2), abs=0.25)
+    assert report["total"]["samples"] == {"fit": 26, "heldout": 8}
     # one width: the network is a quadratic in rc alone
     one = timing_samples(20, [1.0], net, crf)
     model1, report1 = fit_timing(one, [1.0])

@@ -20,7 +20,6 @@ from hydra.utils import instantiate  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from semmap.classes import NUM_CLASSES  # noqa: E402
 from semmap.errors import ConfigError  # noqa: E402
 from semmap.evaluation.figures import save_figure  # noqa: E402
 from semmap.evaluation.report import markdown_table, num, pct  # noqa: E402
@@ -52,7 +51,8 @@ def compare(refiners: dict[str, dict[int, object]], frames: list[SegmentedFrame]
     same = {I: 0 for I in iterations}
     pixels = 0
     ms = {b: {I: [] for I in iterations} for b in refiners}
-    cms = {b: {I: torch.zeros(NUM_CLASSES, NUM_CLASSES, dtype=torch.int64) for I in iterations} for b in refiners}
+    C = frames[0].probs.shape[0]  # the data's class set
+    cms = {b: {I: torch.zeros(C, C, dtype=torch.int64) for I in iterations} for b in refiners}
     for b in refiners:  # warm-up (the fast backend builds its spatial kernel once per image size)
         refine_frame(refiners[b][iterations[-1]], frames[0])
     for frame in tqdm(frames, desc="comparing CRF backends", unit="frame", disable=not progress):
@@ -64,7 +64,7 @@ def compare(refiners: dict[str, dict[int, object]], frames: list[SegmentedFrame]
                 out[b] = refine_frame(by_i[I], frame)
                 ms[b][I].append(1000 * (time.perf_counter() - began))
                 if frame.label is not None:
-                    cms[b][I] += confusion_matrix(out[b], frame.label)
+                    cms[b][I] += confusion_matrix(out[b], frame.label, C)
             first, *rest = out.values()
             same[I] += int(sum((first == other).sum() for other in rest)) if rest else first.numel()
     labelled = any(f.label is not None for f in frames)
@@ -118,12 +118,16 @@ def compare_figure(report: dict, path: Path) -> Path:
 
 def run(cfg: DictConfig, output_dir: Path) -> dict:
     iterations = compare_iterations(cfg.task.iterations)
-    net, meta = load_segmenter(cfg.ckpt_path, num_classes=NUM_CLASSES)
+    from semmap.tasks.segmentation import data_classes
+
+    net, meta = load_segmenter(cfg.ckpt_path)
+    classes, lut = data_classes(cfg, meta)  # a checkpoint of another set: mapped when a mapping is known
     dataset, _ = split_dataset(cfg.task.get("split"), meta, instantiate(cfg.data.dataset), checkpoint=cfg.ckpt_path)
     indices = select_frames(dataset, None, int(cfg.task.frames))
     if not indices:
         raise ConfigError("no frames to compare on")
-    frames = segment_frames(net, dataset, indices, meta["max_depth"], cfg.get("device", "cpu"))
+    frames = segment_frames(net, dataset, indices, meta["max_depth"], cfg.get("device", "cpu"), lut=lut,
+                            num_classes=classes.num_classes)
     refiners = {b: {I: instantiate(cfg.crf[b], iterations=I) for I in iterations} for b in BACKENDS}
     report = {"checkpoint": str(cfg.ckpt_path), "data": cfg.data.name, "split": cfg.task.get("split"),
               "frames": [f.name for f in frames], "image_size": list(frames[0].rgb.shape[:2]),

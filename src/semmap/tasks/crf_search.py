@@ -68,14 +68,18 @@ def select_frames(dataset: RGBDDataset, per_scene: int | None = None, total: int
 
 
 def segment_frames(net, dataset: RGBDDataset, indices: list[int], max_depth: float, device="cpu",
-                   progress: bool = True) -> list[SegmentedFrame]:
-    """The network's upsampled class probabilities for the chosen frames (semmap.labels.segmenter.segment),
-    stored as float16."""
+                   progress: bool = True, lut: Tensor | None = None,
+                   num_classes: int = NUM_CLASSES) -> list[SegmentedFrame]:
+    """The network's upsampled class probabilities for the chosen frames (semmap.labels.segmenter.segment), in the
+    data's class set (through lut (C,) when the checkpoint's is another, to num_classes), stored as float16."""
+    from semmap.labels.segmenter import mapped_probabilities
+
     out = []
     for segmented in segment(net, dataset, indices, max_depth=max_depth, device=device, progress=progress):
         frame = segmented.frame
+        probs = segmented.probs if lut is None else mapped_probabilities(segmented.probs, lut, num_classes)
         rgb = (frame.rgb.permute(1, 2, 0) * 255).round().clamp(0, 255).to(torch.uint8).contiguous()
-        out.append(SegmentedFrame(f"{frame.scene}/{frame.frame_id}", segmented.probs.half(), rgb, frame.label))
+        out.append(SegmentedFrame(f"{frame.scene}/{frame.frame_id}", probs.half(), rgb, frame.label))
     return out
 
 
@@ -91,9 +95,10 @@ def refine_frame(refine: Refine, frame: SegmentedFrame) -> Tensor:
 
 def score(refine: Refine, frames: list[SegmentedFrame]) -> dict:
     """overall_acc, mean_class_acc, miou of the refined labels over all frames' pixels together."""
-    cm = torch.zeros(NUM_CLASSES, NUM_CLASSES, dtype=torch.int64)
+    C = frames[0].probs.shape[0] if frames else NUM_CLASSES  # the data's class set
+    cm = torch.zeros(C, C, dtype=torch.int64)
     for frame in frames:
-        cm += confusion_matrix(refine_frame(refine, frame), frame.label)
+        cm += confusion_matrix(refine_frame(refine, frame), frame.label, C)
     m = metrics_from_confusion(cm)
     return {k: m[k] for k in ("overall_acc", "mean_class_acc", "miou")}
 
@@ -170,7 +175,10 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     name = str(search.name)
     iterations = check_iterations(cfg.crf.iterations)
     ranges = check_ranges(search.ranges)
-    net, meta = load_segmenter(cfg.ckpt_path, num_classes=NUM_CLASSES)
+    from semmap.tasks.segmentation import data_classes
+
+    net, meta = load_segmenter(cfg.ckpt_path)
+    classes, lut = data_classes(cfg, meta)  # a checkpoint of another set: mapped when a mapping is known
     dataset = instantiate(cfg.data.dataset)
     if not dataset.has_labels:
         raise ConfigError(f"data={cfg.data.name} has no labels; task=crf_search scores against ground truth")
@@ -178,7 +186,8 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     indices = select_frames(dataset, int(search.per_scene), search.get("max_frames"))
     if not indices:
         raise ConfigError("no frames to search on")
-    frames = segment_frames(net, dataset, indices, meta["max_depth"], cfg.get("device", "cpu"))
+    frames = segment_frames(net, dataset, indices, meta["max_depth"], cfg.get("device", "cpu"), lut=lut,
+                            num_classes=classes.num_classes)
     start = crf_params(cfg.crf)
     trials = random_search(lambda **p: instantiate(cfg.crf.refiner, **p), frames, start, ranges,
                            int(search.samples), int(search.seed))

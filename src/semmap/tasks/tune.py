@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import math
+import statistics
 import time
 from pathlib import Path
 
@@ -137,15 +138,27 @@ def measure_accuracy(indices, widths, seed, pool, sources, frames_per_sample, mi
 
 
 def measure_timing(count, widths, seed, pool, sources, frames_each, min_depth, max_depth,
-                   progress) -> list[TimingSample]:
+                   progress, indices=None) -> list[TimingSample]:
+    """Timing samples 0..count-1 (or those of `indices`), each on its own new frames."""
     out = []
-    bar = tqdm(range(count), desc="timing samples", unit="setting", disable=not progress)
+    bar = tqdm(range(count) if indices is None else indices, desc="timing samples", unit="setting",
+               disable=not progress)
     for k in bar:
         setting = timing_setting(k, count, widths, seed)
         frames = pool.draw(sample_rng(seed, k, "timing frames"), frames_each)
         out.append(timing_sample(setting, frames, sources(setting.w, setting.I), min_depth, max_depth))
         bar.set_postfix(net_ms=f"{out[-1].net_ms:.0f}", crf_ms=f"{out[-1].crf_ms:.0f}")
     return out
+
+
+CONTROL_SAMPLES = 6  # timing samples measured again just before the validation runs: the machine's drift
+
+
+def machine_drift(timing: list[TimingSample], again: list[TimingSample], indices: list[int]) -> dict:
+    """How much faster or slower the machine runs now than when the timing samples were taken: the median ratio
+    of the same settings (on the same frames) measured again to their first measurement."""
+    ratios = [(b.net_ms + b.crf_ms) / (timing[k].net_ms + timing[k].crf_ms) for k, b in zip(indices, again)]
+    return {"factor": float(statistics.median(ratios)), "ratios": ratios, "samples": list(indices)}
 
 
 def keyframe_interval(cfg: DictConfig, dataset, scenes: list[str], progress: bool) -> tuple[float, dict]:
@@ -228,24 +241,27 @@ def no_feasible_message(rows: list[dict], keyframe_ms: float) -> str:
 
 
 def validate(rows: list[dict], count: int, run: SceneRun, sources, timing_report: dict, eval_frames,
-             progress: bool) -> list[dict]:
-    """Up to `count` front settings (spread from most accurate to densest) through the real pipeline."""
+             progress: bool, drift: float = 1.0) -> list[dict]:
+    """Up to `count` front settings (spread from most accurate to densest) through the real pipeline; their times
+    are judged against the predictions scaled by the machine's drift since the timing samples (machine_drift)."""
     front = sorted((r for r in rows if r["on_front"]), key=lambda r: r["density"])
     out = []
-    rmse_net, rmse_crf = timing_report["net"]["rmse_ms"], timing_report["crf"]["rmse_ms"]
+    # the held-out RMSE of what is predicted: the network alone at I = 0, network + CRF together at I >= 1
+    rmse_net, rmse_total = timing_report["net"]["rmse_ms"], timing_report["total"]["rmse_ms"]
     for r in tqdm(evenly(front, count), desc="validation runs", unit="setting", disable=not progress):
         setting = Setting.of(r)
         measured = pipeline_run(run, setting, sources(setting.w, setting.I), eval_frames)
-        rmse = math.hypot(rmse_net, rmse_crf if setting.I > 0 else 0.0)
+        rmse = rmse_total if setting.I > 0 else rmse_net
         entry = {**setting.as_dict(), "measured": measured,
                  "predicted": {"overall_acc": r["pred_overall_acc"], "class_acc": r["pred_class_acc"],
                                "overall_se": r["pred_overall_se"], "class_se": r["pred_class_se"],
-                               "ms": r["pred_ms"], "points": r["pred_points"], "rmse_ms": rmse}}
+                               "ms": r["pred_ms"], "points": r["pred_points"], "rmse_ms": rmse,
+                               "ms_now": r["pred_ms"] * drift, "rmse_ms_now": rmse * drift}}
         band = lambda key, se: SE_BAND * math.hypot(r[f"pred_{se}_se"], measured[f"{se}_se"])  # noqa: E731
         entry["within"] = {
             "overall_acc": abs(measured["overall_acc"] - r["pred_overall_acc"]) <= band("overall_acc", "overall"),
             "class_acc": abs(measured["class_acc"] - r["pred_class_acc"]) <= band("class_acc", "class"),
-            "ms": abs(measured["ms"] - r["pred_ms"]) <= RMSE_BAND * rmse}
+            "ms": abs(measured["ms"] - r["pred_ms"] * drift) <= RMSE_BAND * rmse * drift}
         entry["density_rel_error"] = (r["pred_points"] / measured["points"] - 1.0) if measured["points"] else math.nan
         out.append(entry)
     return out
@@ -360,8 +376,14 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
                        str(t.objective))
     feasible = sum(r["feasible"] for r in rows)
     start = time.perf_counter()
+    drift = {"factor": 1.0, "ratios": [], "samples": []}
+    if feasible and int(t.validate) > 0:  # the machine's speed now against the timing phase's, on the same settings
+        control = evenly(list(range(len(timing))), CONTROL_SAMPLES)
+        again = measure_timing(int(t.timing_samples), widths, int(t.seed), pool, sources, int(t.timing_frames),
+                               min_depth, max_depth, False, indices=control)
+        drift = machine_drift(timing, again, control)
     validation = [] if not feasible else validate(rows, int(t.validate), run_, sources, timing_report,
-                                                  t.eval_frames, progress)
+                                                  t.eval_frames, progress, drift["factor"])
     seconds["validation"] = time.perf_counter() - start
     chosen = choose(rows, str(t.objective), str(t.choose), float(t.min_density)) if feasible else None
     write_json_atomic(output_dir / "pareto.json", rows)
@@ -376,7 +398,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
               "mutual_information": mi, "density_fit": dens_fit,
               "feasible": feasible, "on_front": sum(r["on_front"] for r in rows),
               "front": [r for r in sorted(rows, key=lambda r: r["density"]) if r["on_front"]],
-              "validation": validation, "validation_scene": val_scene,
+              "validation": validation, "validation_scene": val_scene, "machine_drift": drift,
               "validation_bands": {"accuracy_se": SE_BAND, "time_rmse": RMSE_BAND},
               "chosen": chosen, "seconds": seconds}
     if not feasible:

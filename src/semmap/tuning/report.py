@@ -14,7 +14,8 @@ def timing_rows(report: dict) -> tuple[list[str], list[list]]:
     headers = ["", "Range (ms)", "RMSE (ms, held out)", "RMSE (ms, fit)", "samples fit / held out"]
     rows = [[label, f"{tf[k]['range_ms'][0]:.1f}–{tf[k]['range_ms'][1]:.1f}", num(tf[k]["rmse_ms"]),
              num(tf[k]["fit_rmse_ms"]), f"{tf[k]['samples']['fit']} / {tf[k]['samples']['heldout']}"]
-            for label, k in (("Network inference time", "net"), ("CRF inference time", "crf"))]
+            for label, k in (("Network inference time", "net"), ("CRF inference time", "crf"),
+                             ("Network + CRF (I >= 1)", "total")) if k in tf]
     return headers, rows
 
 
@@ -63,7 +64,7 @@ def front_rows(report: dict) -> tuple[list[str], list[list]]:
 
 def validation_rows(report: dict) -> tuple[list[str], list[list]]:
     headers = ["w", "r", "c", "s", "I", "overall (%) pred / measured", "per-class (%) pred / measured",
-               "ms pred / measured", "points pred / measured", "within bands (acc, class, ms)"]
+               "ms pred (now) / measured", "points pred / measured", "within bands (acc, class, ms)"]
     rows = []
     for v in report["validation"]:
         p, m, w = v["predicted"], v["measured"], v["within"]
@@ -71,7 +72,8 @@ def validation_rows(report: dict) -> tuple[list[str], list[list]]:
                      f"{pct(p['overall_acc'])} ± {pct(p['overall_se'])} / {pct(m['overall_acc'])} ± "
                      f"{pct(m['overall_se'])}",
                      f"{pct(p['class_acc'])} ± {pct(p['class_se'])} / {pct(m['class_acc'])} ± {pct(m['class_se'])}",
-                     f"{num(p['ms'])} ± {num(p['rmse_ms'])} / {num(m['ms'])}",
+                     f"{num(p['ms'])} ({num(p.get('ms_now', p['ms']))} ± {num(p.get('rmse_ms_now', p['rmse_ms']))})"
+                     f" / {num(m['ms'])}",
                      f"{p['points']:.0f} / {m['points']}",
                      " ".join("yes" if w[k] else "no" for k in ("overall_acc", "class_acc", "ms"))])
     return headers, rows
@@ -109,7 +111,11 @@ def sections(report: dict) -> list[tuple[str, str, tuple]]:
          f"on the front of {report['objective'].replace('_', '-')} accuracy against density.", front_rows(report)),
         ("Validation: the real pipeline on the whole scene", f"{report['validation_scene']}, every s-th keyframe; "
          f"bands: accuracy within {b['accuracy_se']:g} standard errors (the prediction's and the measurement's over "
-         f"its views, combined), time within {b['time_rmse']:g} fitted RMSEs (network and CRF together).",
+         f"its views, combined), time within {b['time_rmse']:g} held-out RMSEs of what is predicted (the network "
+         "alone at I = 0, network and CRF as one at I >= 1), the prediction scaled to the machine's speed now: "
+         f"{len(report.get('machine_drift', {}).get('samples', []))} timing samples measured again just before "
+         f"these runs ran at {report.get('machine_drift', {}).get('factor', 1.0):.3f}x their first time "
+         "(other load on the machine, clock changes).",
          validation_rows(report)),
     ]
 

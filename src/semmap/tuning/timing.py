@@ -173,6 +173,16 @@ def fit_timing(samples: list[TimingSample], widths) -> tuple[TimingModel, dict]:
               "crf": block("crf", model.crf_ms, crf_fit, crf_held, lambda s: s.crf_ms,
                            lambda part: arrays(part, "I"), "I^i rc^j, i, j <= 2, fitted on I >= 1; 0 at I = 0")}
     report["net"]["crf_slowdown"] = slowdown
+    # what a setting with a CRF is predicted as: network + CRF together, whose errors need not be independent (a
+    # slower machine slows both), so its held-out error is measured as a whole, not combined from the two
+    total = lambda part: model.predict([s.setting for s in part])  # noqa: E731
+    measured_total = lambda part: [s.net_ms + s.crf_ms for s in part]  # noqa: E731
+    every_total = measured_total([s for s in samples if s.setting.I > 0])
+    report["total"] = {"range_ms": [float(min(every_total)), float(max(every_total))],
+                       "rmse_ms": rmse(total(crf_held), measured_total(crf_held)),
+                       "fit_rmse_ms": rmse(total(crf_fit), measured_total(crf_fit)),
+                       "samples": {"fit": len(crf_fit), "heldout": len(crf_held)},
+                       "what": "network + CRF per inference frame, settings with I >= 1"}
     return model, report
 
 
