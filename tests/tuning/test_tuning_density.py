@@ -40,3 +40,32 @@ def test_density_model_on_real_frames_is_within_a_few_percent(seven_scenes, one_
     # so a crop keeps more points than its area says and the model undercounts it
     worst = max(range(len(SETTINGS)), key=lambda k: abs(fit["rel_errors"][k]))
     assert SETTINGS[worst].c == 0.55 and fit["rel_errors"][worst] < 0
+
+
+def test_the_tuners_samples_are_scored_in_the_datas_class_set(tmp_path, synthetic, one_torch_thread):
+    """classes=nyu40: the tuner's label sources give NYU's 41 classes and its samples score the single-view map in
+    them; a checkpoint of ScanNet's 20 has no mapping to NYU's 40 and is refused in one line."""
+    from conftest import TEST_SCENES
+    from helpers import compose_cfg
+    from semmap.class_sets import NYU40
+    from semmap.data.synthetic import SyntheticScenes
+    from semmap.errors import ConfigError
+    from semmap.models.builders import mobilenet_rgbd
+    from semmap.models.checkpoint import save_segmenter
+    from semmap.tasks.tune import source_factory
+    from semmap.tuning.measure import accuracy_sample
+
+    data = SyntheticScenes(num_scenes=TEST_SCENES, scenes=[synthetic.scenes[3]], image_size=(60, 80),
+                           classes="nyu40", progress=False)
+    frames = [data[0], data[9]]
+    assert max(int(f.label.max()) for f in frames) > 20  # NYU ids
+    nyu = save_segmenter(mobilenet_rgbd(width_mult=0.25, num_classes=41), tmp_path / "nyu.ckpt", max_depth=10.0,
+                         classes=NYU40.record())
+    make = source_factory(compose_cfg("evaluate", ["task=tune", "classes=nyu40"], tmp_path))
+    source = make(str(nyu), 0)
+    assert source.classes.name == "nyu40" and source(frames[0]).probs.shape[0] == 41
+    sample = accuracy_sample(0, Setting(0.25, 0.8, 0.9, 1, 0), frames, source, 0.1, 10.0)
+    assert 0.0 <= sample.overall_acc <= 1.0 and sample.points > 0
+    scannet = save_segmenter(mobilenet_rgbd(width_mult=0.25), tmp_path / "scannet.ckpt", max_depth=10.0)
+    with pytest.raises(ConfigError, match="predicts the scannet20 classes but the data is labelled in nyu40"):
+        make(str(scannet), 0)
