@@ -171,6 +171,11 @@ def mapping(source: str, target: str) -> torch.Tensor | None:
     return MAPPINGS[(source, target)]()
 
 
+def mapped_ids(ids: torch.Tensor, lut: torch.Tensor | None) -> torch.Tensor:
+    """Class ids of one set in another's through lut (from mapping); unchanged when lut is None (the same set)."""
+    return ids if lut is None else lut[ids]
+
+
 def configured_class_set(cfg) -> ClassSet:
     """The class set a run's config names (classes=..., scannet20 when the config has no classes group)."""
     node = cfg.get("classes") if cfg is not None else None
@@ -186,4 +191,4 @@ def check_data_classes(dataset, classes: ClassSet, data_name: str, what: str) ->
 
 
 __all__ = ["ADE20K", "BUILT_IN", "ClassSet", "NYU40", "SCANNET20", "check_data_classes", "class_set",
-           "configured_class_set", "mapping", "num_classes_of", "read_class_tsv", "recorded_class_set"]
+           "configured_class_set", "mapped_ids", "mapping", "num_classes_of", "read_class_tsv", "recorded_class_set"]

@@ -10,7 +10,7 @@ import torch
 from torch import Tensor
 
 from semmap.classes import NUM_CLASSES, UNLABELLED
-from semmap.utils.metrics import confusion_matrix, metrics_from_confusion
+from semmap.utils.metrics import class_id_count, confusion_matrix, metrics_from_confusion
 
 
 def grown(confusion: Tensor, size: int) -> Tensor:
@@ -44,9 +44,7 @@ class Score2D:
         covered = labelled & (predicted != UNLABELLED)
         self.labelled += int(labelled.sum())
         self.covered += int(covered.sum())
-        if covered.any():
-            need = int(max(predicted[covered].max(), truth[covered].max())) + 1
-            self.confusion = grown(self.confusion, need)
+        self.confusion = grown(self.confusion, class_id_count(predicted[covered], truth[covered]))
         self.confusion += confusion_matrix(predicted[covered], truth[covered], self.confusion.shape[0])
         self.frames += 1
 
@@ -75,8 +73,7 @@ class Score2D:
 def voxel_majority(points: Tensor, labels: Tensor, voxel: float, num_classes: int | None = None) -> tuple[Tensor, Tensor]:
     """Downsample labelled points (N,3), (N,) to one point per voxel: the mean position and majority label
     (num_classes: None = enough for the largest label)."""
-    if num_classes is None:
-        num_classes = max(NUM_CLASSES, int(labels.max()) + 1 if labels.numel() else 0)
+    num_classes = class_id_count(labels) if num_classes is None else num_classes
     keys = torch.floor(points.to(torch.float64) / voxel).long()
     keys -= keys.amin(dim=0) if keys.numel() else 0
     span = (keys.amax(dim=0) + 1) if keys.numel() else torch.ones(3, dtype=torch.long)
@@ -107,7 +104,6 @@ def score_3d(map_points: Tensor, map_labels: Tensor, gt_points: Tensor, gt_label
     matched = torch.from_numpy(np.isfinite(dist))
     pred = map_labels[torch.from_numpy(np.where(np.isfinite(dist), nearest, 0))][matched]
     truth = gt_labels[matched]
-    size = max(NUM_CLASSES, int(pred.max()) + 1 if pred.numel() else 0, int(truth.max()) + 1 if truth.numel() else 0)
-    m = metrics_from_confusion(confusion_matrix(pred, truth, size))
+    m = metrics_from_confusion(confusion_matrix(pred, truth, class_id_count(pred, truth)))
     return {"acc_3d": m["overall_acc"], "miou_3d": m["miou"],
             "completeness_3d": float(matched.float().mean())}

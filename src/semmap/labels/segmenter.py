@@ -17,7 +17,7 @@ import torch
 from torch import Tensor, nn
 from tqdm import tqdm
 
-from semmap.class_sets import SCANNET20, class_set, mapping
+from semmap.class_sets import SCANNET20, ClassSet, class_set, mapping
 from semmap.data.base import frame_source
 from semmap.data.transforms import normalize_rgbd
 from semmap.errors import ConfigError, DataError
@@ -115,7 +115,7 @@ class SegmenterLabels:
     features: also return the network's penultimate-layer features (F,H,W) float32 at the same grid
     (semmap.models.inference.predict_logits_and_features), which the neural mapper reads; else None.
     last_ms: {'net', 'crf'} milliseconds of the last call's network and CRF (0 without one).
-    classes (classes_path for classes=file): the class set the probabilities are given in, scannet20 by default
+    classes (a ClassSet, or its name with classes_path for classes=file): the class set the probabilities are given in, scannet20 by default
     (the maps' set); a checkpoint of another set is mapped when a mapping is known (nyu40 -> scannet20), else refused.
     """
 
@@ -123,7 +123,7 @@ class SegmenterLabels:
 
     def __init__(self, ckpt_path: str | None, refine: Callable | None = None, iterations: int = 0,
                  device: str = "cpu", threads: int | None = None, features: bool = False,
-                 classes: str = SCANNET20.name, classes_path: str | None = None):
+                 classes: str | ClassSet = SCANNET20.name, classes_path: str | None = None):
         self.ckpt_path = ckpt_path
         self.device = torch.device("cuda" if device == "cuda" and torch.cuda.is_available() else "cpu")
         self.refine = refine if int(iterations) > 0 else None
@@ -134,7 +134,7 @@ class SegmenterLabels:
         if threads:
             torch.set_num_threads(int(threads))
         self.lut = None
-        self.classes = SCANNET20 if classes == SCANNET20.name else class_set(classes, classes_path)
+        self.classes = classes if isinstance(classes, ClassSet) else class_set(classes, classes_path)
         if ckpt_path:
             net, self.meta = load_segmenter(ckpt_path)
             # a checkpoint of another set than the one asked for needs a known mapping (nyu40 -> scannet20)

@@ -8,26 +8,21 @@ import math
 import torch
 from torch import Tensor
 
-from semmap.classes import NUM_CLASSES, UNLABELLED
-from semmap.utils.metrics import confusion_matrix, metrics_from_confusion
+from semmap.classes import UNLABELLED
+from semmap.utils.metrics import class_id_count, confusion_matrix, metrics_from_confusion
 from semmap.utils.probabilities import kl_divergence, predicted_labels
 
 
 def accuracy_block(pred: Tensor, truth: Tensor) -> dict:
     """overall_acc and mean_class_acc of class ids against truth (truth 0 ignored)."""
     keep = truth != UNLABELLED
-    m = metrics_from_confusion(confusion_matrix(pred[keep], truth[keep], id_count(pred[keep], truth[keep])))
+    m = metrics_from_confusion(confusion_matrix(pred[keep], truth[keep], class_id_count(pred[keep], truth[keep])))
     return {"overall_acc": m["overall_acc"], "mean_class_acc": m["mean_class_acc"]}
-
-
-def id_count(*labels: Tensor) -> int:
-    """Enough class ids for these labels: ScanNet's 21, or more for a larger set (nyu40)."""
-    return max([NUM_CLASSES] + [int(x.max()) + 1 for x in labels if x.numel()])
 
 
 def point_truth(point: Tensor, gt: Tensor, num_points: int, num_classes: int | None = None) -> Tensor:
     """Ground-truth class of each map point (P,): the majority of its observations' labels (0 if none)."""
-    num_classes = id_count(gt) if num_classes is None else num_classes
+    num_classes = class_id_count(gt) if num_classes is None else num_classes
     keep = gt != UNLABELLED
     votes = torch.bincount(point[keep] * num_classes + gt[keep], minlength=num_points * num_classes)
     votes = votes.reshape(num_points, num_classes)

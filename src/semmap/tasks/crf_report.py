@@ -7,6 +7,7 @@ from typing import Callable
 
 from torch import Tensor
 
+from semmap.class_sets import mapped_ids
 from semmap.classes import CLASS_NAMES, PALETTE
 from semmap.evaluation.overlays import segmentation_examples
 from semmap.evaluation.report import pct
@@ -38,11 +39,10 @@ def crf_examples_figure(examples: list[dict], refiners: dict[str, Callable], pat
     examples: [{'title', 'rgb' (H,W,3) uint8, 'label' (H,W), 'probs' (C,H,W)}]; refiners: {'CRF I=3': refine, ...};
     lut (C,): the network's class ids to the data's (names, palette), when they differ.
     """
-    to_data = (lambda x: x) if lut is None else (lambda x: lut[x])  # noqa: E731
     rows = []
     for ex in examples:
-        preds = {"pre-CRF": to_data(labels(ex["probs"])).numpy()}
+        preds = {"pre-CRF": mapped_ids(labels(ex["probs"]), lut).numpy()}
         for name, refine in refiners.items():
-            preds[name] = to_data(labels(refine(ex["probs"], ex["rgb"]))).numpy()
+            preds[name] = mapped_ids(labels(refine(ex["probs"], ex["rgb"])), lut).numpy()
         rows.append({"title": ex["title"], "rgb": ex["rgb"], "label": ex["label"], "preds": preds})
     return segmentation_examples(rows, path, names, palette)

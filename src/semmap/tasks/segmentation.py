@@ -18,7 +18,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig
 from torch import Tensor, nn
 
-from semmap.class_sets import class_set, mapping
+from semmap.class_sets import configured_class_set, mapped_ids, mapping
 from semmap.classes import CLASS_NAMES, NUM_CLASSES
 from semmap.data.base import RGBDDataset
 from semmap.errors import ConfigError, DataError, SemmapError
@@ -77,7 +77,6 @@ def evaluate_frames(net: nn.Module, dataset: RGBDDataset, *, max_depth: float, r
     """
     n = len(dataset)
     k = int(num_classes)
-    to_data = (lambda x: x) if lut is None else (lambda x: lut[x])  # noqa: E731
     result = FrameEvaluation(torch.zeros(k, k, dtype=torch.int64), torch.zeros(k, k, dtype=torch.int64) if refine else None)
     keep = {round(i * (n - 1) / max(examples - 1, 1)) for i in range(examples)} if examples and n else set()
     for segmented in segment(net, dataset, max_depth=max_depth, device=device, progress=progress):
@@ -88,7 +87,7 @@ def evaluate_frames(net: nn.Module, dataset: RGBDDataset, *, max_depth: float, r
             raise DataError(frame_source(dataset, i), f"label value {int(frame.label.max())} is not a class id of "
                                                       f"the class set (0..{k - 1}): choose the data's classes=")
         result.ms_net.append(segmented.ms)
-        pred = to_data(predicted_labels(probs, dim=0))
+        pred = mapped_ids(predicted_labels(probs, dim=0), lut)
         result.confusion += confusion_matrix(pred, frame.label, k)
         preds = {"network": pred}
         if refine is not None:
@@ -99,7 +98,7 @@ def evaluate_frames(net: nn.Module, dataset: RGBDDataset, *, max_depth: float, r
             except SemmapError as error:  # say which frame (NaN logits never get here: segment blames the checkpoint)
                 raise SemmapError(f"{frame_source(dataset, i)}: {error}") from None
             result.ms_refine.append(1000 * (time.perf_counter() - start))
-            preds["refined"] = to_data(predicted_labels(refined, dim=0))
+            preds["refined"] = mapped_ids(predicted_labels(refined, dim=0), lut)
             result.refined += confusion_matrix(preds["refined"], frame.label, k)
         if i in keep:
             result.examples.append({"title": f"{frame.scene} / {frame.frame_id}", "rgb": to_uint8(frame.rgb),
@@ -205,7 +204,7 @@ def build_refine(cfg: DictConfig) -> Refine | None:
 def data_classes(cfg: DictConfig, meta: dict):
     """(the data's class set, lut from the checkpoint's class ids to it or None): a checkpoint of another set is
     refused in one line unless a mapping between the sets is known (nyu40 -> scannet20)."""
-    classes = class_set(cfg.classes.name, cfg.classes.get("path"))
+    classes = configured_class_set(cfg)
     lut = mapping(checkpoint_classes(meta).name, classes.name)
     return classes, lut
 

@@ -16,6 +16,7 @@ import numpy as np
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from semmap.classes import PALETTE
 from semmap.evaluation.figures import save_figure
 from semmap.evaluation.report import html_figure, html_page, html_paragraph, html_table, markdown_table, num, pct
 from semmap.evaluation.trajectory_plot import plot_trajectory_comparison
@@ -37,12 +38,9 @@ SUMMARY = (("miou", "rendered mIoU (%)", pct), ("input_miou", "input labels' mIo
            ("frames", "frames", str))
 
 
-def write_renders(path: Path, scores, count: int, max_depth: float, palette=None) -> Path | None:
+def write_renders(path: Path, scores, count: int, max_depth: float, palette=PALETTE) -> Path | None:
     """Input over rendered colour, depth and semantics for the first `count` held-out frames (class colours of
     `palette`, ScanNet's by default)."""
-    from semmap.classes import PALETTE
-
-    palette = PALETTE if palette is None else palette
     rows = [panel(v, labels, r, max_depth, palette) for v, labels, r in scores.renders[:count]]
     if not rows:
         return None

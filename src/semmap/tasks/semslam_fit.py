@@ -87,7 +87,8 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     m = cfg.mapper
     progress = bool(cfg.task.get("progress", True))
     dataset = instantiate(cfg.data.dataset)
-    check_data_classes(dataset, configured_class_set(cfg), str(cfg.data.name), "the Sem-SLAM field's renderings")
+    classes = configured_class_set(cfg)
+    check_data_classes(dataset, classes, str(cfg.data.name), "the Sem-SLAM field's renderings")
     scene = cfg.task.get("scene") or dataset.scenes[0]
     if scene not in dataset.scenes:
         raise ConfigError(f"task.scene={scene} is not a scene of data={cfg.data.name} ({', '.join(dataset.scenes[:5])} ...)")
@@ -96,7 +97,6 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     if hasattr(label_source, "check"):
         label_source.check()
     track = instantiate(cfg.poses.source).run(frames, progress=progress)
-    classes = configured_class_set(cfg)
     views = labelled_views(frames, track, label_source, tuple(m.image_size), progress, classes.num_classes)
     train_views, held_views = split_views(views, int(m.heldout_every))
     lo, hi = scene_bounds(m, views)

@@ -70,8 +70,7 @@ def source_factory(cfg: DictConfig):
 
     def make(path: str, iterations: int):
         refine = instantiate(cfg.crf.refiner, iterations=iterations) if iterations > 0 else None
-        return SegmenterLabels(path, refine, iterations, device=str(cfg.device), classes=classes.name,
-                               classes_path=cfg.classes.get("path") if cfg.get("classes") else None)
+        return SegmenterLabels(path, refine, iterations, device=str(cfg.device), classes=classes)
 
     return make
 

@@ -8,7 +8,7 @@ CRF and f_crf is 0 by definition. Both are fitted by Huber-weighted least square
 process does not bend the fit); the held-out RMSE is plain.
 
 A CRF run between two network calls slows the second (the CRF's lattice evicts the network's weights and buffers
-from the caches: measured 5-7% at 120x160 on one core). The network model carries it as one factor,
+from the caches: measured 5-8% at 120x160 on one core). The network model carries it as one factor,
 f_net(w, rc) (1 + crf_slowdown [I > 0]), fitted with the polynomial from samples at I = 0 and I > 0, so settings
 without a CRF are not predicted at the slower time (ours; the paper's model has no such term).
 """
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from semmap.tuning.polynomial import HUBER_K, FitError, PolyFit, fit_polynomial, full_terms, rmse
-from semmap.tuning.space import Setting
+from semmap.tuning.space import Setting, timing_iterations
 
 HOLDOUT_EVERY = 4  # every 4th timing sample (of each width) is held out of the fit and measures its error
 
@@ -59,8 +59,6 @@ def min_timing_samples(widths) -> int:
     """The fewest timing samples (in timing_setting's order) whose fit part covers both bases (the CRF's on its
     samples with I >= 1), holds a sample at I = 0 for the CRF's slowdown of the network, and whose held-out part is
     not empty."""
-    from semmap.tuning.space import timing_iterations
-
     nw = len(set(widths))
     n = 1
     while True:

@@ -10,6 +10,11 @@ from torch import Tensor
 from semmap.classes import NUM_CLASSES, UNLABELLED
 
 
+def class_id_count(*labels: Tensor) -> int:
+    """Enough class ids for these labels: ScanNet's 21, or more for a larger set (nyu40's 41)."""
+    return max([NUM_CLASSES] + [int(x.max()) + 1 for x in labels if x.numel()])
+
+
 def confusion_matrix(pred: Tensor, target: Tensor, num_classes: int = NUM_CLASSES,
                      ignore_index: int | None = UNLABELLED) -> Tensor:
     """pred, target: class ids of the same shape -> (num_classes, num_classes) int64, rows = truth, cols = prediction.
