@@ -6,7 +6,8 @@
   insertPointCloud and of ours on the same points, origins, hit/miss and clamping (occupancy alone, exact and
   coherent ray casting; and the full semantic map with 21 class probabilities), and how far the occupied voxels
   agree with OctoMap's (intersection over union of the sets) after the whole sequence; the fastest of
-  REPEATS whole-sequence passes counts for each, scans interleaved so load hits all alike;
+  REPEATS whole-sequence passes counts for each (the median pass beside it), scans interleaved so load hits
+  all alike;
 - memory per occupied voxel with 21 classes (ours, and OctoMap's occupancy-only tree for scale).
 
 One torch thread throughout: OctoMap is single-threaded, and on a shared 2-core machine more threads wait.
@@ -86,11 +87,24 @@ def occupied_codes_octomap(tree) -> set:
 
 
 def occupied_codes(vm: VoxelMap) -> set:
-    return set(vm.table.codes[vm.occupied_mask()].tolist())
+    return set(vm.codes[vm.occupied_mask()].tolist())
 
 
 def iou(a: set, b: set) -> float:
     return len(a & b) / max(1, len(a | b))
+
+
+def compact_memory(scans, probs, rgb, resolution: float, rays: CoherentRays) -> dict:
+    """Bytes per occupied voxel of the semantic map with its label state in float16, and keeping the top 4 classes."""
+    out = {}
+    for name, fusion in (("float16", BayesFusion(dtype="float16")), ("top4_float16", BayesFusion(dtype="float16", top_k=4))):
+        vm = VoxelMap(resolution, fusion)
+        for s, p, c in zip(scans, probs, rgb):
+            f = s["frame"]
+            vm.insert_scan(s["origin"], s["points"], p, c,
+                           ray_start=rays.starts(f.depth[0], s["valid"], resolution, float(f.K[0, 0]))[s["valid"]])
+        out[name] = vm.nbytes() / max(1, int(vm.occupied_mask().sum()))
+    return out
 
 
 def bench_integration(scans, resolution: float) -> dict:
@@ -100,14 +114,13 @@ def bench_integration(scans, resolution: float) -> dict:
     probs = [torch.softmax(torch.randn(s["points"].shape[0], 21, generator=gen), 1) for s in scans]
     rgb = [s["frame"].rgb.reshape(3, -1).T[s["valid"].reshape(-1)] for s in scans]
     total_points = sum(s["points"].shape[0] for s in scans)
-    best = {"octomap": float("inf"), "exact": float("inf"), "coherent": float("inf"),
-            "coherent_semantic": float("inf")}
+    passes = {"octomap": [], "exact": [], "coherent": [], "coherent_semantic": []}
     for _ in range(REPEATS):  # whole sequences, interleaved scan by scan; the fastest pass of each counts
         tree = octomap_tree(resolution, occ)
         exact = VoxelMap(resolution, BayesFusion(), occ)
         coherent = VoxelMap(resolution, BayesFusion(), occ)
         semantic = VoxelMap(resolution, BayesFusion(), occ)
-        seconds = dict.fromkeys(best, 0.0)
+        seconds = dict.fromkeys(passes, 0.0)
         for s, p, c in zip(scans, probs, rgb):
             points, origin = s["points"], s["origin"]
             pts64, org64 = points.double().numpy(), origin.double().numpy()
@@ -126,24 +139,31 @@ def bench_integration(scans, resolution: float) -> dict:
             semantic.insert_scan(origin, points, p, c, ray_start=rays.starts(f.depth[0], s["valid"], resolution,
                                                                            float(f.K[0, 0]))[s["valid"]])
             seconds["coherent_semantic"] += time.perf_counter() - start
-        best = {k: min(v, seconds[k]) for k, v in best.items()}
-    seconds = best
+        for k, v in seconds.items():
+            passes[k].append(v)
+    seconds = {k: min(v) for k, v in passes.items()}
     theirs = occupied_codes_octomap(tree)
     rate = {k: total_points / v for k, v in seconds.items()}
+    median_rate = {k: total_points / float(np.median(v)) for k, v in passes.items()}
     occupied = int(semantic.occupied_mask().sum())
     labelled = int(semantic.semantic_occupied()[0].numel())
     sem_bytes = sum(v.numel() * v.element_size() for v in semantic.sem_state.values()) + \
-        semantic.colour.numel() * 4 + semantic.hits.numel() * 4 + semantic.sem_voxel.numel() * 8
+        semantic.colour.numel() * 4 + semantic.hits.numel() * 4 + semantic.sem_voxel.numel() * 4
     return {
         "resolution": resolution, "frames": len(scans), "points": total_points, "passes": REPEATS,
         "points_per_s": rate, "seconds": seconds,
         "speedup_over_octomap": {k: rate[k] / rate["octomap"] for k in ("exact", "coherent", "coherent_semantic")},
+        "median_speedup_over_octomap": {k: median_rate[k] / median_rate["octomap"]
+                                        for k in ("exact", "coherent", "coherent_semantic")},
+        "seconds_per_pass": passes,
         "occupied_voxels": {"octomap": len(theirs), "exact": len(occupied_codes(exact)),
                             "coherent": len(occupied_codes(coherent))},
         "agreement_with_octomap": {"exact": iou(occupied_codes(exact), theirs),
                                    "coherent": iou(occupied_codes(coherent), theirs),
                                    "coherent_semantic": iou(occupied_codes(semantic), theirs)},
-        "memory": {"bytes": semantic.nbytes(), "known_voxels": len(semantic), "occupied_voxels": occupied,
+        "memory": {"bytes": semantic.nbytes(), "known_voxels": len(semantic), "cells": semantic.blocks.cells,
+                   "occupied_voxels": occupied,
+                   "compact_bytes_per_occupied_voxel": compact_memory(scans, probs, rgb, resolution, rays),
                    "labelled_voxels": labelled, "bytes_per_occupied_voxel": semantic.nbytes() / max(1, occupied),
                    "semantic_bytes_per_labelled_voxel": sem_bytes / max(1, semantic.num_semantic),
                    "octree_view_bytes": prune(semantic.keys(), semantic.logodds).nbytes(),
@@ -155,28 +175,36 @@ def bench_integration(scans, resolution: float) -> dict:
 def run() -> dict:
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
+    load_before = os.getloadavg()[0]
     try:
         scans = load_scans()
         projection = bench_projection(scans)
         integration = {f"{r:g}": bench_integration(scans, r) for r in RESOLUTIONS}
     finally:
         torch.set_num_threads(threads)
-    summary = [f"single-view projection: {projection['ours_points_per_s'] / 1e6:.1f} M points/s "
+    summary = [f"load average {load_before:.2f} at start, {os.getloadavg()[0]:.2f} at the end",
+               f"single-view projection: {projection['ours_points_per_s'] / 1e6:.1f} M points/s "
                f"(generic unproject + transform: {projection['generic_points_per_s'] / 1e6:.1f} M points/s; "
                f"goal > 20 M/s)"]
     for key, r in integration.items():
         rate, speed, agree = r["points_per_s"], r["speedup_over_octomap"], r["agreement_with_octomap"]
+        med = r["median_speedup_over_octomap"]
         summary.append(f"{key} m: OctoMap insertPointCloud {rate['octomap'] / 1e6:.2f} M points/s; ours exact "
                        f"{rate['exact'] / 1e6:.2f} ({speed['exact']:.2f}x, occupied IoU {agree['exact']:.4f}), "
                        f"coherent {rate['coherent'] / 1e6:.2f} ({speed['coherent']:.2f}x, IoU {agree['coherent']:.4f}), "
                        f"with 21-class fusion {rate['coherent_semantic'] / 1e6:.2f} ({speed['coherent_semantic']:.2f}x)"
-                       f"; goal 5x at IoU >= 0.99")
+                       f"; fastest of {REPEATS} passes (median passes: exact {med['exact']:.2f}x, coherent "
+                       f"{med['coherent']:.2f}x, with fusion {med['coherent_semantic']:.2f}x); goal 2x exact, 5x "
+                       f"coherent at IoU >= 0.99, 4x with fusion")
         mem = r["memory"]
-        summary.append(f"{key} m memory: {mem['bytes_per_occupied_voxel']:.0f} B per occupied voxel with 21 classes "
-                       f"(all {mem['known_voxels']} known voxels and the hash table counted; labels alone "
-                       f"{mem['semantic_bytes_per_labelled_voxel']:.0f} B per labelled voxel); OctoMap occupancy only: "
+        compact = mem["compact_bytes_per_occupied_voxel"]
+        summary.append(f"{key} m memory: {mem['bytes_per_occupied_voxel']:.0f} B per occupied voxel with 21 classes in "
+                       f"float32 (goal <= 300; all {mem['known_voxels']} known voxels in {mem['cells']} cells of 4^3 "
+                       f"blocks and the block table counted; labels alone {mem['semantic_bytes_per_labelled_voxel']:.0f}"
+                       f" B per labelled voxel), {compact['float16']:.0f} B in float16, {compact['top4_float16']:.0f} "
+                       f"B keeping the top 4 classes; OctoMap occupancy only: "
                        f"{mem['octomap_bytes_per_occupied_voxel']:.0f} B per occupied voxel")
-    return {"threads": 1, "frames": FRAMES, "projection": projection, "integration": integration,
+    return {"threads": 1, "frames": FRAMES, "load_average": [load_before, os.getloadavg()[0]], "projection": projection, "integration": integration,
             "summary": summary}
 
 

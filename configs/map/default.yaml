@@ -46,10 +46,41 @@ builders:
       _target_: semmap.mapping.fusion.BayesFusion
       num_classes: ${classes.num_classes}
       floor: 1.0e-4
+      dtype: float32         # float32 | float16 (the label state in half the bytes)
+      top_k: null            # null keeps every class; k keeps the k most probable per voxel and a rest mass
     occupancy: ${map.occupancy}
     max_range: ${map.max_range}
     coherence: ${map.coherence}
     write_octomap: true      # export writes OctoMap .bt (occupancy) and .ot (ColorOcTree, class colours) too
+    device: ${device}
+    block_bits: 2            # voxels stored in blocks of 4^3 (2**block_bits a side)
+  bayes_f16:                 # the Bayesian map with its label state in float16 (half the bytes per labelled voxel)
+    _target_: semmap.mapping.voxel_map.VoxelMap
+    resolution: ${map.resolutions[0]}
+    fusion:
+      _target_: semmap.mapping.fusion.BayesFusion
+      num_classes: ${classes.num_classes}
+      floor: ${map.builders.bayes.fusion.floor}
+      dtype: float16
+      top_k: null
+    occupancy: ${map.occupancy}
+    max_range: ${map.max_range}
+    coherence: ${map.coherence}
+    write_octomap: false
+    device: ${device}
+  bayes_topk:                # the Bayesian map keeping the top_k classes per voxel and one rest mass (float16)
+    _target_: semmap.mapping.voxel_map.VoxelMap
+    resolution: ${map.resolutions[0]}
+    fusion:
+      _target_: semmap.mapping.fusion.BayesFusion
+      num_classes: ${classes.num_classes}
+      floor: ${map.builders.bayes.fusion.floor}
+      dtype: float16
+      top_k: 4
+    occupancy: ${map.occupancy}
+    max_range: ${map.max_range}
+    coherence: ${map.coherence}
+    write_octomap: false
     device: ${device}
   max:
     _target_: semmap.mapping.voxel_map.VoxelMap

@@ -60,7 +60,7 @@ def test_voxel_maps_of_one_resolution_share_one_ray_cast():
     build_maps([obs], {"bayes": bayes, "max": mx, "coarse": coarse})
     scans = [k for k in obs._cache if k != "unprojected"]
     assert len(scans) == 2  # one per resolution, not per map
-    assert torch.equal(bayes.logodds, mx.logodds) and bayes.table.codes.tolist() == mx.table.codes.tolist()
+    assert torch.equal(bayes.logodds, mx.logodds) and torch.equal(bayes.codes, mx.codes)
     alone = VoxelMap(0.05, BayesFusion())
     alone.integrate(observation(label))
     assert torch.equal(alone.logodds, bayes.logodds)

@@ -276,10 +276,10 @@ def small_map() -> VoxelMap:
 def test_npz_and_ply_round_trip(tmp_path):
     vm = small_map()
     back = load_npz(save_npz(tmp_path / "m.npz", vm))
-    for name in ("logodds", "sem_index", "sem_voxel", "colour", "hits"):
+    for name in ("codes", "logodds", "sem_voxel", "cell_sem", "colour", "hits"):
         assert torch.equal(getattr(vm, name), getattr(back, name)), name
     assert torch.equal(vm.sem_state["log_probs"], back.sem_state["log_probs"])
-    assert torch.equal(back.table.lookup(vm.table.codes), torch.arange(len(vm)))
+    assert len(back) == len(vm) and torch.equal(back.logodds_at(vm.codes), vm.logodds)
     e = vm.elements()
     ply = read_ply(write_ply(tmp_path / "m.ply", e.positions, e.labels, e.colours, e.confidence))
     assert np.allclose(ply["x"], e.positions[:, 0].numpy(), atol=1e-6)

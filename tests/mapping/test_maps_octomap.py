@@ -53,6 +53,20 @@ def key_set(keys) -> set:
     return set(map(tuple, keys.tolist() if isinstance(keys, torch.Tensor) else keys.tolist()))
 
 
+def test_blocks_hold_the_real_scans_in_under_300_bytes_per_occupied_voxel(built, seven_scenes):
+    """Three real frames at 0.05 m with 21 classes in float32: every known voxel, the unknown cells of their 4^3
+    blocks and the block table counted."""
+    exact = built[0]
+    semantic = VoxelMap(RES, BayesFusion())
+    gen = torch.Generator().manual_seed(0)
+    for f, valid, points in scans(seven_scenes):
+        semantic.insert_scan(f.T_wc[:3, 3], points, torch.softmax(torch.randn(len(points), 21, generator=gen), 1))
+    stats = semantic.statistics()
+    assert stats["known_voxels"] == len(exact) and stats["voxels"] == int(exact.occupied_mask().sum())
+    assert stats["known_voxels"] <= stats["cells"] < 3 * stats["known_voxels"]
+    assert 104 * stats["labelled_voxels"] < semantic.nbytes() < 300 * stats["voxels"]
+
+
 @pytest.mark.slow
 def test_occupancy_equals_octomap_on_real_frames(built):
     exact, _, tree, keys, occupied = built
@@ -65,8 +79,8 @@ def test_occupancy_equals_octomap_on_real_frames(built):
     for k in sample.tolist():
         node = tree.search(tree.keyToCoord(k))
         theirs.append(node.getLogOdds())
-    index = exact.table.lookup((sample[:, 0] << 32) | (sample[:, 1] << 16) | sample[:, 2])
-    assert np.array_equal(exact.logodds[index].numpy(), np.array(theirs, dtype=np.float32))
+    ours = exact.logodds_at((sample[:, 0] << 32) | (sample[:, 1] << 16) | sample[:, 2])
+    assert np.array_equal(ours.numpy(), np.array(theirs, dtype=np.float32))
 
 
 @pytest.mark.slow

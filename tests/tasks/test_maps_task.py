@@ -86,6 +86,25 @@ def test_ground_truth_labels_and_poses(scene, tmp_path):
 
 
 @pytest.mark.slow
+def test_compact_label_states_cost_little_accuracy(scene, tmp_path):
+    """bayes_f16 (float16 log-probabilities) and bayes_topk (4 classes and a rest mass) beside bayes on the same
+    noisy labels: the same voxels, within a point of its accuracy, in fewer bytes (measured here: 0.0-0.1 points
+    lower under Gaussian noise; 1.7 under salt-and-pepper at 0.02 m, where one-hot votes tie)."""
+    report = build(scene, tmp_path, "labels=gt_noisy", "labels.noise=gaussian", "labels.level=0.3", "poses=gt",
+                   "map.methods=[bayes,bayes_f16,bayes_topk]", "map.resolutions=[0.04]", "map.keyframe_every=5",
+                   "task.figures=false", "task.export=false", "task.heldout_frames=3", "task.inference_eval_frames=4",
+                   "task.gt_every=6")
+    full, half, top = (report["methods"][f"{name}_0.04"] for name in ("bayes", "bayes_f16", "bayes_topk"))
+    assert full["voxels"] == half["voxels"] == top["voxels"] and full["overall_acc"] > 0.9
+    for compact in (half, top):
+        assert abs(compact["overall_acc"] - full["overall_acc"]) < 0.01
+        assert abs(compact["acc_3d"] - full["acc_3d"]) < 0.01
+    assert top["bytes"] < half["bytes"] < full["bytes"]
+    labelled = full["voxels"]
+    assert full["bytes"] - half["bytes"] >= 42 * labelled  # 21 float16 log-probabilities saved per voxel
+
+
+@pytest.mark.slow
 def test_bayesian_fusion_beats_single_view_under_salt_and_pepper(scene, tmp_path):
     """labels=gt_noisy salt_pepper 0.3: the Bayesian map is at least 8 points (0.02 m) and 15 points (0.04 m)
     more accurate than the single-view map, which keeps the noise."""

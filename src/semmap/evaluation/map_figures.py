@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import matplotlib
@@ -123,15 +124,24 @@ def scene_figures(maps: dict, frames, track, eval_indices: list[int], output_dir
     return out
 
 
+def voxel_maps_by_resolution(methods: dict) -> dict[str, dict[float, dict]]:
+    """Report keys `<name>_<resolution>` (bayes_0.02, bayes_f16_0.04, ...) grouped: name -> {resolution: entry}."""
+    out: dict[str, dict[float, dict]] = {}
+    for key, value in methods.items():
+        match = re.fullmatch(r"(.+)_(\d+(?:\.\d*)?(?:e-?\d+)?)", key)
+        if match:
+            out.setdefault(match.group(1), {})[float(match.group(2))] = value
+    return out
+
+
 def resolution_plot(report: dict, path: Path) -> str:
     """Overall accuracy and mIoU of the voxel maps against resolution, single-view as a reference line."""
     methods = report["methods"]
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
     for ax, metric, title in ((axes[0], "overall_acc", "overall accuracy"), (axes[1], "miou", "mIoU")):
-        for fusion, marker, colour in (("bayes", "o", "C0"), ("max", "s", "C3")):
-            pts = sorted((float(k.split("_", 1)[1]), v) for k, v in methods.items() if k.startswith(fusion + "_"))
-            if not pts:
-                continue
+        for i, (fusion, by_size) in enumerate(voxel_maps_by_resolution(methods).items()):
+            marker, colour = "os^vD"[i % 5], f"C{(0, 3, 2, 4, 5)[i % 5]}"
+            pts = sorted(by_size.items())
             res = [p[0] for p in pts]
             ax.plot(res, [100 * nan_none(p[1][metric]) for p in pts], marker=marker, color=colour,
                     label=f"{fusion} (inference frames)")

@@ -19,11 +19,11 @@ from semmap.errors import DataError
 from semmap.mapping.fusion import BayesFusion, MaxFusion
 from semmap.mapping.occupancy import OccupancyModel
 from semmap.mapping.voxel_map import VoxelMap
-from semmap.mapping.voxel_table import VoxelHashTable
 from semmap.utils.io import atomic_path
 
 NPZ_FORMAT = "semmap-voxel-map"
-NPZ_VERSION = 1
+NPZ_VERSION = 2  # 2: sem_codes (keys of the labelled voxels) replace version 1's sem_index / sem_voxel
+NPZ_READS = (1, 2)
 
 
 def write_ply(path: str | Path, centres: Tensor, label: Tensor, colour: Tensor, confidence: Tensor | None = None,
@@ -170,9 +170,11 @@ def save_npz(path: str | Path, vm: VoxelMap) -> Path:
                           "clamp_max": occ.clamp_max, "occupancy_threshold": occ.occupancy_threshold}}
     if isinstance(vm.fusion, BayesFusion):
         meta["floor"] = float(np.exp(vm.fusion.log_floor))
+        meta["dtype"], meta["top_k"] = vm.fusion.dtype, vm.fusion.top_k
     if isinstance(vm.fusion, MaxFusion):
         meta["decay"] = vm.fusion.decay
-    arrays = {"codes": vm.table.codes, "logodds": vm.logodds, "sem_index": vm.sem_index, "sem_voxel": vm.sem_voxel,
+    meta["block_bits"] = vm.blocks.bits
+    arrays = {"blocks": vm.blocks.table.codes, "codes": vm.codes, "logodds": vm.logodds, "sem_codes": vm.blocks.codes(vm.sem_voxel),
               "colour": vm.colour, "hits": vm.hits, **{f"state_{k}": v for k, v in vm.sem_state.items()}}
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
@@ -194,14 +196,25 @@ def load_npz(path: str | Path, device=None) -> VoxelMap:
         raise DataError(path, f"cannot be read as a semantic map (.npz) ({error})") from None
     if meta.get("format") != NPZ_FORMAT:
         raise DataError(path, f"is not a {NPZ_FORMAT} file")
-    if meta.get("version") != NPZ_VERSION:
-        raise DataError(path, f"has format version {meta.get('version')}, this reader knows {NPZ_VERSION}")
-    fusion = (BayesFusion(meta["num_classes"], meta["floor"]) if meta["fusion"] == "bayes"
+    if meta.get("version") not in NPZ_READS:
+        raise DataError(path, f"has format version {meta.get('version')}, this reader knows {list(NPZ_READS)}")
+    fusion = (BayesFusion(meta["num_classes"], meta["floor"], meta.get("dtype", "float32"), meta.get("top_k"))
+              if meta["fusion"] == "bayes"
               else MaxFusion(meta["num_classes"], meta["decay"]))
     vm = VoxelMap(meta["resolution"], fusion, OccupancyModel(**meta["occupancy"]), meta["max_range"], device,
-                  capacity=16)
-    vm.table = VoxelHashTable.from_codes(arrays["codes"], vm.device)
-    vm.logodds, vm.sem_index, vm.sem_voxel = arrays["logodds"], arrays["sem_index"], arrays["sem_voxel"]
+                  capacity=16, block_bits=meta.get("block_bits", 2))
+    codes = arrays["codes"]
+    sem_codes = arrays["sem_codes"] if "sem_codes" in arrays else codes[arrays["sem_voxel"].long()]  # version 1
+    if "blocks" in arrays:  # the saved block order, so that cells come back in the same order
+        vm.blocks.restore(arrays["blocks"])
+    cells = vm._voxels(codes)
+    vm.cell_logodds[cells] = arrays["logodds"].to(torch.float32)
+    vm.known = int(codes.numel())
+    sem_cells = vm.blocks.index(sem_codes)
+    if bool((sem_cells < 0).any()) or bool(vm.cell_logodds[sem_cells].isnan().any()):
+        raise DataError(path, "has labelled voxels that are not among its known voxels")
+    vm.sem_voxel = sem_cells.to(torch.int32)
+    vm.cell_sem[sem_cells] = torch.arange(sem_cells.numel(), dtype=torch.int32, device=vm.device)
     vm.colour, vm.hits, vm.scans = arrays["colour"], arrays["hits"], int(meta["scans"])
     vm.sem_state = {k[len("state_"):]: v for k, v in arrays.items() if k.startswith("state_")}
     return vm

@@ -16,28 +16,33 @@ from semmap.mapping.octree import prune
 from semmap.classes import PALETTE
 from semmap.mapping.protocol import MapElements, Rendering, render_elements
 from semmap.observation import Observation
-from semmap.mapping.voxel_table import VoxelHashTable
+from semmap.mapping.voxel_blocks import VoxelBlocks
 
 
 class VoxelMap:
-    """Voxels in a hash table keyed by OctoMap keys; dense per-voxel arrays behind it.
+    """Voxels in blocks of B^3 cells (VoxelBlocks, OctoMap keys); per-cell and per-labelled-voxel arrays behind them.
 
-    Every voxel a ray passes or ends in has a log-odds occupancy (`logodds`, float32). Voxels that received at
-    least one labelled end point also have a semantic slot (`sem_index` >= 0) into the fusion's state and the
-    mean colour of the points that hit them. `insert_scan` is one scan, updated as OctoMap's insertPointCloud;
-    `integrate` takes an observation's scan (shared with the other maps of its resolution).
+    Every voxel a ray passes or ends in is known and has a log-odds occupancy (float32, as OctoMap's; cells of an
+    allocated block that no ray touched hold NaN). Voxels that received at least one labelled end point also have a
+    semantic slot into the fusion's state and the mean colour of the points that hit them; free voxels have none.
+    `insert_scan` is one scan, updated as OctoMap's insertPointCloud; `integrate` takes an observation's scan
+    (shared with the other maps of its resolution). Queries (`logodds`, `codes`, `keys()`, `occupied_mask()`)
+    list the known voxels in cell order; `semantic_occupied` and `sem_voxel` hold cell indices.
 
     coherence: None casts every ray whole (OctoMap's voxels exactly) or a CoherentRays; write_octomap: export
-    also writes the occupancy as an OctoMap .bt file and the semantic map as a ColorOcTree .ot file.
+    also writes the occupancy as an OctoMap .bt file and the semantic map as a ColorOcTree .ot file;
+    block_bits: blocks of 2**block_bits voxels per axis (2: 4^3, the most compact here at 0.02-0.05 m).
     """
 
     palette = PALETTE  # (K,3) uint8 class colours of its exports (task=maps sets the data's class set's)
 
     def __init__(self, resolution: float, fusion: BayesFusion | MaxFusion, occupancy: OccupancyModel | None = None,
-                 max_range: float = -1.0, device=None, capacity: int = 1 << 12, coherence=None,
-                 write_octomap: bool = False):
+                 max_range: float = -1.0, device=None, capacity: int = 1 << 10, coherence=None,
+                 write_octomap: bool = False, block_bits: int = 2):
         if not resolution > 0:
             raise ConfigError(f"map resolution must be positive, got {resolution}")
+        if not 0 <= int(block_bits) <= 5:
+            raise ConfigError(f"map block_bits must lie in 0..5 (blocks of 1 to 32 voxels a side), got {block_bits}")
         self.resolution = float(resolution)
         self.fusion = fusion
         self.occupancy = occupancy or OccupancyModel()
@@ -45,11 +50,13 @@ class VoxelMap:
         self.coherence = coherence
         self.write_octomap = bool(write_octomap)
         self._elements: MapElements | None = None
+        self._known_cells: Tensor | None = None
         self.device = torch.device(device) if device is not None else torch.device("cpu")
-        self.table = VoxelHashTable(capacity, self.device)
-        self.logodds = torch.empty(0, dtype=torch.float32, device=self.device)
-        self.sem_index = torch.empty(0, dtype=torch.int32, device=self.device)
-        self.sem_voxel = torch.empty(0, dtype=torch.int64, device=self.device)  # semantic slot -> voxel index
+        self.blocks = VoxelBlocks(block_bits, self.device, capacity)
+        self.cell_logodds = torch.empty(0, dtype=torch.float32, device=self.device)  # (cells,) NaN: unknown
+        self.cell_sem = torch.empty(0, dtype=torch.int32, device=self.device)  # (cells,) semantic slot or -1
+        self.known = 0
+        self.sem_voxel = torch.empty(0, dtype=torch.int32, device=self.device)  # semantic slot -> cell index
         self.sem_state = fusion.init(0, self.device)
         self.colour = torch.empty(0, 3, dtype=torch.float32, device=self.device)
         self.hits = torch.empty(0, dtype=torch.int32, device=self.device)
@@ -57,36 +64,44 @@ class VoxelMap:
 
     # -- sizes -------------------------------------------------------------------------------------------------
     def __len__(self) -> int:
-        return len(self.table)
+        """Known voxels."""
+        return self.known
 
     @property
     def num_semantic(self) -> int:
         return int(self.sem_voxel.numel())
 
     def nbytes(self) -> int:
-        """Bytes held in memory by the map's tensors (hash table included)."""
-        arrays = [self.logodds, self.sem_index, self.sem_voxel, self.colour, self.hits, *self.sem_state.values()]
-        return self.table.nbytes() + sum(a.numel() * a.element_size() for a in arrays)
+        """Bytes held in memory by the map's tensors (block table and unknown cells of its blocks included)."""
+        arrays = [self.cell_logodds, self.cell_sem, self.sem_voxel, self.colour, self.hits, *self.sem_state.values()]
+        return self.blocks.nbytes() + sum(a.numel() * a.element_size() for a in arrays)
 
     # -- update ------------------------------------------------------------------------------------------------
     def _voxels(self, codes: Tensor) -> Tensor:
-        index = self.table.insert(codes)
-        grow = len(self.table) - self.logodds.numel()
+        """Cell indices (N,) of codes, allocating the blocks not seen before."""
+        cells = self.blocks.index(codes, insert=True)
+        grow = self.blocks.cells - self.cell_logodds.numel()
         if grow > 0:
-            self.logodds = torch.cat([self.logodds, torch.zeros(grow, dtype=torch.float32, device=self.device)])
-            self.sem_index = torch.cat([self.sem_index, torch.full((grow,), -1, dtype=torch.int32,
-                                                                   device=self.device)])
-        return index
+            self.cell_logodds = torch.cat([self.cell_logodds, torch.full((grow,), float("nan"), dtype=torch.float32,
+                                                                         device=self.device)])
+            self.cell_sem = torch.cat([self.cell_sem, torch.full((grow,), -1, dtype=torch.int32, device=self.device)])
+        return cells
 
-    def _semantic_slots(self, voxels: Tensor) -> Tensor:
-        slots = self.sem_index[voxels].long()
+    def _update_occupancy(self, cells: Tensor, hit: bool) -> None:
+        values = self.cell_logodds[cells]
+        fresh = values.isnan()
+        self.known += int(fresh.sum())
+        self.cell_logodds[cells] = self.occupancy.update(values.masked_fill(fresh, 0.0), hit=hit)
+
+    def _semantic_slots(self, cells: Tensor) -> Tensor:
+        slots = self.cell_sem[cells].long()
         new = slots < 0
         count = int(new.sum())
         if count:
             fresh = torch.arange(self.num_semantic, self.num_semantic + count, device=self.device)
             slots[new] = fresh
-            self.sem_index[voxels[new]] = fresh.to(torch.int32)
-            self.sem_voxel = torch.cat([self.sem_voxel, voxels[new]])
+            self.cell_sem[cells[new]] = fresh.to(torch.int32)
+            self.sem_voxel = torch.cat([self.sem_voxel, cells[new].to(torch.int32)])
             self.sem_state = self.fusion.grow(self.sem_state, count)
             self.colour = torch.cat([self.colour, torch.zeros(count, 3, dtype=torch.float32, device=self.device)])
             self.hits = torch.cat([self.hits, torch.zeros(count, dtype=torch.int32, device=self.device)])
@@ -117,11 +132,11 @@ class VoxelMap:
     def apply(self, keys: ScanKeys, probs: Tensor | None = None, rgb: Tensor | None = None,
               labelled: Tensor | None = None) -> None:
         """The updates of one scan whose voxels scan_keys computed (maps of one resolution can share them)."""
-        self._elements = None
+        self._elements = self._known_cells = None
         free = self._voxels(keys.free)
         occ = self._voxels(keys.occupied)
-        self.logodds[free] = self.occupancy.update(self.logodds[free], hit=False)
-        self.logodds[occ] = self.occupancy.update(self.logodds[occ], hit=True)
+        self._update_occupancy(free, hit=False)
+        self._update_occupancy(occ, hit=True)
         self.scans += 1
         if probs is None or not occ.numel():
             return
@@ -153,32 +168,55 @@ class VoxelMap:
         self.hits[slots] += count.to(torch.int32)
 
     # -- queries -----------------------------------------------------------------------------------------------
+    def known_cells(self) -> Tensor:
+        """Cell indices (n,) int64 of the known voxels, in cell order."""
+        if self._known_cells is None:
+            self._known_cells = (~self.cell_logodds.isnan()).nonzero().squeeze(1)
+        return self._known_cells
+
+    @property
+    def logodds(self) -> Tensor:
+        """(n,) float32 log-odds of the known voxels."""
+        return self.cell_logodds[self.known_cells()]
+
+    @property
+    def codes(self) -> Tensor:
+        """(n,) packed OctoMap keys of the known voxels."""
+        return self.blocks.codes(self.known_cells())
+
+    def logodds_at(self, codes: Tensor) -> Tensor:
+        """(N,) log-odds of voxels given by packed keys; NaN for voxels the map does not know."""
+        cells = self.blocks.index(codes)
+        if not self.cell_logodds.numel():
+            return torch.full(cells.shape, float("nan"), device=self.device)
+        values = self.cell_logodds[cells.clamp_min(0)]
+        return values.masked_fill(cells < 0, float("nan"))
+
     def occupied_mask(self) -> Tensor:
-        """(n,) bool over all voxels."""
+        """(n,) bool over the known voxels."""
         return self.occupancy.occupied(self.logodds)
 
-    def keys(self, index: Tensor | None = None) -> Tensor:
-        """OctoMap keys (n,3) int64 of all voxels (or of `index`)."""
-        codes = self.table.codes if index is None else self.table.codes[index]
-        return unpack_keys(codes)
+    def keys(self, cells: Tensor | None = None) -> Tensor:
+        """OctoMap keys (n,3) int64 of the known voxels (or of the cells `cells`)."""
+        return unpack_keys(self.codes if cells is None else self.blocks.codes(cells))
 
-    def centres(self, index: Tensor | None = None) -> Tensor:
-        return keys_to_coords(self.keys(index), self.resolution)
+    def centres(self, cells: Tensor | None = None) -> Tensor:
+        return keys_to_coords(self.keys(cells), self.resolution)
 
     def semantic_occupied(self) -> tuple[Tensor, Tensor]:
-        """Voxel indices (M,) of occupied voxels that carry labels, and their semantic slots (M,)."""
+        """Cell indices (M,) of occupied voxels that carry labels, and their semantic slots (M,)."""
         slots = torch.arange(self.num_semantic, device=self.device)
-        voxels = self.sem_voxel
-        keep = self.occupancy.occupied(self.logodds[voxels])
-        return voxels[keep], slots[keep]
+        cells = self.sem_voxel.long()
+        keep = self.occupancy.occupied(self.cell_logodds[cells])
+        return cells[keep], slots[keep]
 
     def elements(self) -> MapElements:
         """Occupied labelled voxels: centres (float64), fused labels, confidence, mean colour, probabilities."""
         if self._elements is None:
-            voxels, slots = self.semantic_occupied()
+            cells, slots = self.semantic_occupied()
             state = {k: v[slots] for k, v in self.sem_state.items()}
             label, conf = self.fusion.labels(state)
-            self._elements = MapElements(self.centres(voxels), label, conf, self.colour[slots], size=self.resolution,
+            self._elements = MapElements(self.centres(cells), label, conf, self.colour[slots], size=self.resolution,
                                          probs=self.fusion.probabilities(state))
         return self._elements
 
@@ -187,11 +225,11 @@ class VoxelMap:
         return render_elements(self.elements(), K, T_wc, height, width, probabilities)
 
     def statistics(self) -> dict:
-        """Occupied, labelled and known voxels, the pruned octree's size, bytes per occupied voxel."""
+        """Occupied, labelled and known voxels, allocated cells, the pruned octree's size, bytes per occupied voxel."""
         voxels = int(self.occupied_mask().sum())
         tree = prune(self.keys(), self.logodds)
         return {"voxels": voxels, "labelled_voxels": int(self.semantic_occupied()[0].numel()),
-                "known_voxels": len(self), "octree": {"leaves": tree.leaves, "nodes": tree.nodes,
+                "known_voxels": len(self), "cells": self.blocks.cells, "octree": {"leaves": tree.leaves, "nodes": tree.nodes,
                                                       "bytes": tree.nbytes()},
                 "bytes_per_occupied_voxel": self.nbytes() / max(1, voxels)}
 

@@ -152,6 +152,8 @@ RULES: dict[str, Rule] = {
     "map.builders.*.write_octomap": Bool(), "map.builders.*.keep_probs": Bool(),
     "map.builders.*.floor": number(above=0, below=1), "map.builders.*.fusion.floor": number(above=0, below=1),
     "map.builders.*.fusion.decay": number(above=0, hi=1),
+    "map.builders.*.fusion.dtype": choice("float32", "float16"), "map.builders.*.fusion.top_k": maybe_count,
+    "map.builders.*.block_bits": integer(0, hi=5, note="blocks of 2**block_bits voxels a side"),
     "map.builders.*.ckpt_path": path(null=True), "map.builders.*.iterations": count,
     "map.builders.*.render_scale": open_fraction, "map.builders.*.element_resolution": positive,
     "map.builders.*.mesh_resolution": positive,
