@@ -89,3 +89,34 @@ def test_compact_maps_save_and_load(tmp_path, fusion):
     assert back.fusion.dtype == "float16" and back.fusion.top_k == fusion.top_k and back.blocks.bits == 3
     assert torch.equal(back.codes, vm.codes) and torch.equal(back.elements().labels, vm.elements().labels)
     assert all(torch.equal(vm.sem_state[k], back.sem_state[k]) for k in vm.sem_state)
+
+
+def test_a_version_1_map_file_still_loads(tmp_path):
+    """Version 1 files (one voxel per hash entry) stored sem_index / sem_voxel as dense indices into `codes`."""
+    import json
+
+    import numpy as np
+
+    gen = torch.Generator().manual_seed(4)
+    vm = VoxelMap(0.1, BayesFusion())
+    points = torch.randn(300, 3, generator=gen) * 0.3 + torch.tensor([0.0, 0.0, 1.5])
+    vm.insert_scan(torch.zeros(3), points, torch.softmax(torch.randn(300, 21, generator=gen), 1))
+    codes = vm.codes
+    dense = {c: i for i, c in enumerate(codes.tolist())}
+    sem_voxel = torch.tensor([dense[c] for c in vm.blocks.codes(vm.sem_voxel).tolist()])
+    sem_index = torch.full((len(codes),), -1, dtype=torch.int32)
+    sem_index[sem_voxel] = torch.arange(len(sem_voxel), dtype=torch.int32)
+    meta = {"format": "semmap-voxel-map", "version": 1, "resolution": 0.1, "max_range": -1.0, "scans": 1,
+            "fusion": "bayes", "num_classes": 21, "floor": 1e-4,
+            "occupancy": {"prob_hit": 0.7, "prob_miss": 0.4, "clamp_min": 0.1192, "clamp_max": 0.971,
+                          "occupancy_threshold": 0.5}}
+    path = tmp_path / "v1.npz"
+    np.savez_compressed(path, meta=np.array(json.dumps(meta)), codes=codes.numpy(), logodds=vm.logodds.numpy(),
+                        sem_index=sem_index.numpy(), sem_voxel=sem_voxel.numpy(), colour=vm.colour.numpy(),
+                        hits=vm.hits.numpy(), state_log_probs=vm.sem_state["log_probs"].numpy())
+    back = load_npz(path)
+    assert len(back) == len(vm) and torch.equal(back.logodds_at(codes), vm.logodds)
+    a, b = vm.elements(), back.elements()
+    order_a, order_b = torch.argsort(vm.blocks.codes(vm.sem_voxel)), torch.argsort(back.blocks.codes(back.sem_voxel))
+    assert torch.equal(vm.sem_state["log_probs"][order_a], back.sem_state["log_probs"][order_b])
+    assert sorted(a.labels.tolist()) == sorted(b.labels.tolist()) and len(a.labels) > 10
