@@ -176,3 +176,17 @@ def _mark_rays_fast(mask: Tensor, a: Tensor, b: Tensor, ka: Tensor, kb: Tensor, 
                 mask.index_fill_(0, (take(base, here) + corner).long(), True)
                 visits += both.numel()
     return visits
+
+
+def mark_rays(mask: Tensor, a: Tensor, b: Tensor, ka: Tensor, kb: Tensor, lo: Tensor, strides: Tensor,
+              first_slab: Tensor | None = None) -> int:
+    """_mark_rays_fast's marks: by the compiled loop (ray_kernels) on the CPU, by the tensor version elsewhere."""
+    if mask.device.type != "cpu":
+        return _mark_rays_fast(mask, a, b, ka, kb, lo, strides, first_slab)
+    from semmap.geometry.ray_kernels import mark_rays as kernel
+
+    first = torch.zeros(b.shape[0], dtype=torch.int64) if first_slab is None else first_slab.to(torch.int64)
+    return int(kernel(mask.numpy(), a.to(torch.float64).contiguous().numpy(), b.to(torch.float64).contiguous().numpy(),
+                      ka.to(torch.int64).contiguous().numpy(), kb.to(torch.int64).contiguous().numpy(),
+                      lo.to(torch.int64).contiguous().numpy(), strides.to(torch.int64).contiguous().numpy(),
+                      first.contiguous().numpy()))

@@ -9,7 +9,7 @@ from torch import Tensor
 
 from semmap.errors import SemmapError
 from semmap.geometry.coherent_rays import _one_ray_per_voxel_pair
-from semmap.geometry.ray_traversal import _box_strides, _mark_rays_fast, ray_voxels_flat
+from semmap.geometry.ray_traversal import _box_strides, mark_rays, ray_voxels_flat
 from semmap.geometry.voxel_keys import TREE_MAX_VAL, keys_in_range, pack_keys, scaled_coords
 
 RANK_TABLE_CELLS = 1 << 24  # larger scan boxes find their voxels by binary search
@@ -124,7 +124,7 @@ def scan_keys(origin: Tensor, points: Tensor, resolution: float, max_range: floa
                 am = a[dom[:, 0]]
                 at = am + t * (br.gather(1, dom)[:, 0] - am)
                 first = (torch.floor(at).long() - ka[dom[:, 0]]).abs() - 1
-            steps += _mark_rays_fast(mask, a, br, ka, kbr, lo, strides, first)
+            steps += mark_rays(mask, a, br, ka, kbr, lo, strides, first)
         if far is not None and far_rays.numel():
             for flat, _ in ray_voxels_flat(a, b[far_rays], ka, kb[far_rays], lo, strides):
                 mask.index_fill_(0, flat, True)
