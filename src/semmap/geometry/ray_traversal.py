@@ -6,6 +6,7 @@ addressed by its flat index in the box [lo, hi] (strides from _box_strides).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
@@ -190,3 +191,13 @@ def mark_rays(mask: Tensor, a: Tensor, b: Tensor, ka: Tensor, kb: Tensor, lo: Te
                       ka.to(torch.int64).contiguous().numpy(), kb.to(torch.int64).contiguous().numpy(),
                       lo.to(torch.int64).contiguous().numpy(), strides.to(torch.int64).contiguous().numpy(),
                       first.contiguous().numpy()))
+
+
+@functools.cache
+def warm_up() -> None:
+    """Load (or compile, the first time on a machine) the compiled ray loop now, so that no timed call pays it."""
+    a = torch.tensor([0.5, 0.5, 0.5], dtype=torch.float64)
+    b = torch.tensor([[3.5, 1.5, 0.5]], dtype=torch.float64)
+    ka, kb = torch.floor(a).long(), torch.floor(b).long()
+    strides, cells = _box_strides(ka, kb[0])
+    mark_rays(torch.zeros(cells, dtype=torch.bool), a, b, ka, kb, ka, strides)

@@ -8,6 +8,7 @@ import torch
 from torch import Tensor
 
 from semmap.errors import ConfigError, SemmapError
+from semmap.geometry.ray_traversal import warm_up
 from semmap.geometry.scan import OutsideTreeError, ScanKeys, scan_keys
 from semmap.geometry.voxel_keys import keys_to_coords, unpack_keys
 from semmap.mapping.fusion import BayesFusion, MaxFusion
@@ -52,6 +53,8 @@ class VoxelMap:
         self._elements: MapElements | None = None
         self._known_cells: Tensor | None = None
         self.device = torch.device(device) if device is not None else torch.device("cpu")
+        if self.device.type == "cpu":
+            warm_up()  # the compiled ray loop, before any timed insertion
         self.blocks = VoxelBlocks(block_bits, self.device, capacity)
         self.cell_logodds = torch.empty(0, dtype=torch.float32, device=self.device)  # (cells,) NaN: unknown
         self.cell_sem = torch.empty(0, dtype=torch.int32, device=self.device)  # (cells,) semantic slot or -1
