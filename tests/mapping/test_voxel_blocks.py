@@ -74,6 +74,7 @@ def test_top_k_costs_accuracy_under_heavy_noise_less_as_k_grows():
         accuracy[k] = float((probs[:, 1:].argmax(1) + 1 == truth).float().mean())
     assert accuracy[2] < accuracy[4] < accuracy[8] <= accuracy[None] + 0.01
     assert accuracy[None] > 0.8 and accuracy[8] > accuracy[None] - 0.04 and accuracy[2] > 0.6
+    assert BayesFusion(num_classes=3, top_k=4).top_k is None  # a small class set: every class kept
     state = BayesFusion(dtype="float16", top_k=4).init(3)
     assert state["log_probs"].dtype == torch.float16 and state["classes"].dtype == torch.uint8
     assert state["log_rest"].tolist() == pytest.approx([-math.log(21)] * 3, abs=1e-3)

@@ -18,7 +18,7 @@ class BayesFusion:
     computed in float32; the state is stored in `dtype` (float32, or float16: half the bytes, labels may differ
     where two classes are within float16's rounding). top_k: keep only the k most probable classes per voxel
     (their ids and log-probabilities) and one rest mass spread evenly over the other classes, as semantic octree
-    maps do; None keeps every class. State: `log_probs` (M,C), or with top_k `classes` (M,k) ids, `log_probs`
+    maps do; None (or k >= the number of classes) keeps every class. State: `log_probs` (M,C), or with top_k `classes` (M,k) ids, `log_probs`
     (M,k) and `log_rest` (M,) the log-probability of each class not kept.
     """
 
@@ -29,12 +29,12 @@ class BayesFusion:
             raise ConfigError(f"map fusion floor must lie in (0, 1/num_classes), got {floor}")
         if dtype not in ("float32", "float16"):
             raise ConfigError(f"map fusion dtype must be float32 or float16, got {dtype!r}")
-        if top_k is not None and not 1 <= int(top_k) < num_classes:
-            raise ConfigError(f"map fusion top_k must be null or lie in 1..{num_classes - 1}, got {top_k}")
+        if top_k is not None and not int(top_k) >= 1:
+            raise ConfigError(f"map fusion top_k must be null or a whole number >= 1, got {top_k}")
         self.num_classes = int(num_classes)
         self.log_floor = math.log(floor)
         self.dtype = dtype
-        self.top_k = None if top_k is None else int(top_k)
+        self.top_k = None if top_k is None or int(top_k) >= num_classes else int(top_k)  # k >= C: every class
         self._store = getattr(torch, dtype)
         self._ids = torch.uint8 if num_classes <= 256 else torch.int16
 
