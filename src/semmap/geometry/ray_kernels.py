@@ -2,7 +2,7 @@
 
 The same float64 arithmetic in the same order, so the same voxels are marked (tests compare both, and both with
 OctoMap); the loop visits each ray's voxels once instead of building (rays, length) tensors, and needs no
-padding. Compiled on first use and cached on disk (a few seconds, once per machine).
+padding. Compiled on first use and cached on disk (about a second, once per machine).
 """
 
 from __future__ import annotations
@@ -11,11 +11,6 @@ import math
 
 import numpy as np
 from numba import njit
-
-
-@njit(cache=True, nogil=True)
-def _floor_int(x: float) -> int:
-    return int(math.floor(x))
 
 
 @njit(cache=True, nogil=True)

@@ -174,8 +174,8 @@ def save_npz(path: str | Path, vm: VoxelMap) -> Path:
     if isinstance(vm.fusion, MaxFusion):
         meta["decay"] = vm.fusion.decay
     meta["block_bits"] = vm.blocks.bits
-    arrays = {"blocks": vm.blocks.table.codes, "codes": vm.codes, "logodds": vm.logodds, "sem_codes": vm.blocks.codes(vm.sem_voxel),
-              "colour": vm.colour, "hits": vm.hits, **{f"state_{k}": v for k, v in vm.sem_state.items()}}
+    arrays = {"blocks": vm.blocks.table.codes, "codes": vm.codes, "logodds": vm.logodds,
+              "sem_codes": vm.blocks.codes(vm.sem_voxel), "colour": vm.colour, "hits": vm.hits, **{f"state_{k}": v for k, v in vm.sem_state.items()}}
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             np.savez_compressed(f, meta=np.array(json.dumps(meta)),

@@ -18,8 +18,8 @@ class BayesFusion:
     computed in float32; the state is stored in `dtype` (float32, or float16: half the bytes, labels may differ
     where two classes are within float16's rounding). top_k: keep only the k most probable classes per voxel
     (their ids and log-probabilities) and one rest mass spread evenly over the other classes, as semantic octree
-    maps do; None (or k >= the number of classes) keeps every class. State: `log_probs` (M,C), or with top_k `classes` (M,k) ids, `log_probs`
-    (M,k) and `log_rest` (M,) the log-probability of each class not kept.
+    maps do; None (or k >= the number of classes) keeps every class. State: `log_probs` (M,C), or with top_k
+    `classes` (M,k) ids, `log_probs` (M,k) and `log_rest` (M,) the log-probability of each class not kept.
     """
 
     name = "bayes"
@@ -71,7 +71,8 @@ class BayesFusion:
             return
         top, classes = post.topk(self.top_k, dim=1)
         rest_mass = (1 - top.exp().sum(dim=1)).clamp_min(0) / (self.num_classes - self.top_k)
-        log_rest = rest_mass.clamp_min(torch.finfo(torch.float32).tiny).log().clamp_max(top[:, -1])  # floored next update
+        # the rest is floored at the next update; never above the last class kept
+        log_rest = rest_mass.clamp_min(torch.finfo(torch.float32).tiny).log().clamp_max(top[:, -1])
         state["classes"][slots] = classes.to(self._ids)
         state["log_probs"][slots] = top.to(self._store)
         state["log_rest"][slots] = log_rest.to(self._store)

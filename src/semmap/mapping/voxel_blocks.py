@@ -11,6 +11,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from semmap.errors import ConfigError
 from semmap.mapping.voxel_table import VoxelHashTable
 
 
@@ -23,7 +24,7 @@ class VoxelBlocks:
 
     def __init__(self, block_bits: int = 2, device=None, capacity: int = 1 << 10):
         if not 0 <= int(block_bits) <= 5:
-            raise ValueError(f"block_bits must lie in 0..5, got {block_bits}")
+            raise ConfigError(f"map block_bits must lie in 0..5 (blocks of 1 to 32 voxels a side), got {block_bits}")
         self.bits = int(block_bits)
         side = (1 << self.bits) - 1
         self._low = (side << 32) | (side << 16) | side  # the in-block bits of a packed code

@@ -42,8 +42,6 @@ class VoxelMap:
                  write_octomap: bool = False, block_bits: int = 2):
         if not resolution > 0:
             raise ConfigError(f"map resolution must be positive, got {resolution}")
-        if not 0 <= int(block_bits) <= 5:
-            raise ConfigError(f"map block_bits must lie in 0..5 (blocks of 1 to 32 voxels a side), got {block_bits}")
         self.resolution = float(resolution)
         self.fusion = fusion
         self.occupancy = occupancy or OccupancyModel()
