@@ -292,3 +292,28 @@ def test_the_chosen_setting_follows_the_one_standard_error_rule():
     assert choose(rows, "overall", "density", 0.0) is rows[3]
     assert choose(rows, "overall", "accuracy", 0.5) is rows[2]
     assert choose(rows, "overall", "accuracy_se", 0.95) is None
+
+
+def test_jackknife_over_views_whose_confusions_grew_to_different_sizes():
+    """nyu40 views: one holds ids up to 40 (a 41x41 confusion), another only ScanNet-range ids (21x21)."""
+    import torch
+
+    from semmap.evaluation.maps import Score2D
+    from semmap.tuning.measure import jackknife_se, pooled
+
+    views = []
+    for top, seed in ((40, 0), (20, 1), (35, 2)):
+        gen = torch.Generator().manual_seed(seed)
+        truth = torch.randint(1, top + 1, (30, 30), generator=gen)
+        predicted = torch.where(torch.rand(30, 30, generator=gen) < 0.7, truth,
+                                torch.randint(1, top + 1, (30, 30), generator=gen))
+        score = Score2D()
+        score.add(predicted, truth)
+        views.append(score)
+    assert [v.confusion.shape[0] for v in views] == [41, 21, 36]
+    total = pooled(views)
+    rest = [total.minus(v) for v in views]
+    assert all(r.confusion.shape == (41, 41) and int(r.confusion.sum()) == 1800 for r in rest)
+    values = torch.tensor([r.metrics()["overall_acc"] for r in rest], dtype=torch.float64)
+    expected = math.sqrt(2 / 3 * float(((values - values.mean()) ** 2).sum()))
+    assert jackknife_se(views, "overall_acc") == pytest.approx(expected) and expected > 0

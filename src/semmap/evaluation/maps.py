@@ -53,6 +53,12 @@ class Score2D:
         return Score2D(grown(self.confusion, n) + grown(other.confusion, n), self.labelled + other.labelled,
                        self.covered + other.covered, self.frames + other.frames)
 
+    def minus(self, other: "Score2D") -> "Score2D":
+        """These scores without `other`'s (a part of them merged in): the confusions padded to one size."""
+        n = max(self.confusion.shape[0], other.confusion.shape[0])
+        return Score2D(grown(self.confusion, n) - grown(other.confusion, n), self.labelled - other.labelled,
+                       self.covered - other.covered, self.frames - other.frames)
+
     def state(self) -> dict:
         """What the scores are computed from, as JSON (report.json's scores_2d; task=summarize merges them)."""
         return {"confusion": self.confusion.tolist(), "labelled": self.labelled, "covered": self.covered,

@@ -124,9 +124,7 @@ def jackknife_se(scores: list[Score2D], key: str) -> float:
     total = pooled(scores)
     values = []
     for s in scores:
-        rest = Score2D(total.confusion - s.confusion, total.labelled - s.labelled, total.covered - s.covered,
-                       total.frames - s.frames)
-        values.append(rest.metrics()[key])
+        values.append(total.minus(s).metrics()[key])
     v = np.array([x for x in values if math.isfinite(x)])
     return float(math.sqrt((v.size - 1) / v.size * ((v - v.mean()) ** 2).sum())) if v.size > 1 else math.nan
 
