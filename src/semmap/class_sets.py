@@ -71,6 +71,11 @@ class ClassSet:
     def num_classes(self) -> int:
         return len(self.names)
 
+    @property
+    def kind(self) -> str:
+        """The classes= name this set came from: "file" for a user's TSV (named file:<tsv>), else its name."""
+        return self.name.split(":", 1)[0]
+
     def colorize(self, label) -> np.ndarray:
         """Class ids (H,W) -> (H,W,3) uint8 in this set's colours; ids outside the set are an error."""
         return colorize(label, self.palette)
@@ -183,9 +188,10 @@ def configured_class_set(cfg) -> ClassSet:
 
 
 def check_data_classes(dataset, classes: ClassSet, data_name: str, what: str) -> None:
-    """Refuse data labelled in another class set than the one the run works in."""
+    """Refuse data labelled in another class set than the one the run works in (datasets name the classes= they
+    were given: a user's file is "file")."""
     have = getattr(dataset, "classes", SCANNET20.name)
-    if have != classes.name:
+    if have != classes.kind:
         raise ConfigError(f"classes={classes.name}: data={data_name} is labelled in {have}, so {what} of "
                           f"{classes.name} cannot be scored against it")
 

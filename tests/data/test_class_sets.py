@@ -51,6 +51,21 @@ def test_a_users_tsv_of_classes(tmp_path):
         class_set("file", tmp_path / "absent.tsv")
 
 
+def test_data_labelled_with_a_users_file_passes_the_class_check(tmp_path):
+    """Replica's label map in classes=file ids: the dataset names "file", the run's set is file:mine.tsv."""
+    from types import SimpleNamespace
+
+    from semmap.class_sets import NYU40, check_data_classes
+    from semmap.errors import ConfigError
+
+    (tmp_path / "mine.tsv").write_text("1\tshelf\t10\t20\t30\n2\tbin\t200\t100\t0\n")
+    mine = class_set("file", tmp_path / "mine.tsv")
+    assert mine.name == "file:mine.tsv" and mine.kind == "file" and NYU40.kind == "nyu40"
+    check_data_classes(SimpleNamespace(classes="file"), mine, "replica", "maps")
+    with pytest.raises(ConfigError, match="data=replica is labelled in nyu40"):
+        check_data_classes(SimpleNamespace(classes="nyu40"), mine, "replica", "maps")
+
+
 def test_ade20k_layout_is_read_with_its_150_classes(tmp_path):
     from semmap.data.ade20k import ADE20KDataset
 

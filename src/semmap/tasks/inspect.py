@@ -36,7 +36,7 @@ def format_summary(report: dict) -> str:
 def run(cfg: DictConfig, output_dir: Path) -> dict:
     dataset = instantiate(cfg.data.dataset)
     classes = configured_class_set(cfg)  # the histogram is in the data's own class set (ADE20K's for data=ade20k)
-    if getattr(dataset, "classes", classes.name) != classes.name:
+    if getattr(dataset, "classes", classes.kind) != classes.kind:
         classes = class_set(dataset.classes)
     # progress null: a progress bar where stderr is a terminal
     report = {**summarize(dataset, cfg.task.get("progress"), classes.names), "classes": classes.name}
