@@ -20,7 +20,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
-from semmap.class_sets import SCANNET20, check_data_classes, configured_class_set
+from semmap.class_sets import SCANNET20, ClassSet, check_data_classes, configured_class_set
 from semmap.errors import ConfigError, SemmapError
 from semmap.evaluation.maps import Score2D
 from semmap.mapping.multi_view_stats import accuracy_of
@@ -104,8 +104,9 @@ def combine_scenes(per_scene: dict[str, dict], order: list[str]) -> tuple[dict, 
 
 
 def map_scene(cfg: DictConfig, configs: dict, frames, track, label_source, output_dir: Path, folder: str | None,
-              maps_root: Path | None = None):
-    """Build, export, score and draw the maps of one scene; returns its report and its maps' 2D scores.
+              classes: ClassSet, maps_root: Path | None = None):
+    """Build, export, score and draw the maps of one scene (labelled in `classes`); returns its report and its
+    maps' 2D scores.
 
     The maps are exported under maps_root (default DIR/maps), in its subfolder `folder` when given.
     """
@@ -116,7 +117,6 @@ def map_scene(cfg: DictConfig, configs: dict, frames, track, label_source, outpu
     scene = frames[0].scene if len(frames) else "?"
     if not chosen.inference:
         raise SemmapError(f"scene {scene}: no inference frames (no frame has a usable pose)")
-    classes = configured_class_set(cfg)
     maps = build_scene_maps(configs, track, classes)
     grid = GridSettings(float(cfg_map.crop), float(cfg_map.rescale), float(cfg_map.min_depth),
                         float(cfg_map.max_depth))
@@ -179,7 +179,7 @@ def build_and_evaluate(cfg: DictConfig, dataset, output_dir: Path) -> dict:
             frames = dataset.select_scenes([scene])
             track = pose_source.run(frames, progress=bool(cfg.task.progress))
             report, scores, chosen = map_scene(cfg, configs, frames, track, label_source, output_dir,
-                                               None if len(scenes) == 1 else scene, maps_root=staging)
+                                               None if len(scenes) == 1 else scene, classes, maps_root=staging)
             per_scene[scene] = report
             log.info("scene %s done", scene)
         methods, counts = combine_scenes(per_scene, list(configs))
