@@ -84,12 +84,13 @@ def accuracy(pred, label) -> float:
 
 def run() -> dict:
     label, nyu_rgb, label_source = label_frame()
-    frames, frame_source = new_frames(label, FRAMES)
+    frames, frame_source = new_frames(label, FRAMES + 1)
+    warm, frames = frames[-1], frames[:-1]  # the warm-up frame is never timed
     threads = torch.get_num_threads()
     result = {"frames": frame_source, "unaries": f"coarse_probs of the {label_source} ground truth",
               "image_size": list(label.shape), "labels": int(frames[0][0].shape[0]), "threads": threads,
               "iterations": list(ITERATIONS), "frames_per_iteration": len(frames), "ms": {}, "ratio": {},
-              "agreement": {}, "acc_gain": {"pydensecrf": {}, "fast": {}}, "load_average": {}}
+              "ratio_1thread": {}, "agreement": {}, "acc_gain": {"pydensecrf": {}, "fast": {}}, "load_average": {}}
     cold = FastDenseCRF(iterations=5)
     result["fast_cold_ms"] = timed(cold, *frames[0])[0]  # builds the spatial kernel of this image size
     names = ("pydensecrf", "fast", "fast_1thread")
@@ -100,7 +101,7 @@ def run() -> dict:
         variants = {"pydensecrf": (PyDenseCRF(iterations=I), None), "fast": (FastDenseCRF(iterations=I), None),
                     "fast_1thread": (FastDenseCRF(iterations=I), 1)}
         for refine, t in variants.values():  # one warm-up call each, on a frame not timed below
-            timed(refine, *frames[-1], threads=t)
+            timed(refine, *warm, threads=t)
         times = {name: [] for name in names}
         agree = []
         for k, (probs, rgb) in enumerate(frames):
@@ -113,8 +114,9 @@ def run() -> dict:
             agree.append(float((labels(outs["pydensecrf"]) == labels(outs["fast"])).float().mean()))
         for name in names:
             ms[name][I] = statistics.median(times[name])
-        best = [min(f, f1) for f, f1 in zip(times["fast"], times["fast_1thread"])]
-        result["ratio"][I] = statistics.median(p / b for p, b in zip(times["pydensecrf"], best))
+        result["ratio"][I] = statistics.median(p / f for p, f in zip(times["pydensecrf"], times["fast"]))
+        result["ratio_1thread"][I] = statistics.median(p / f for p, f in zip(times["pydensecrf"],
+                                                                             times["fast_1thread"]))
         result["agreement"][I] = statistics.fmean(agree)
         result["load_average"][I] = os.getloadavg()[0]
         for name in ("pydensecrf", "fast"):
@@ -129,8 +131,10 @@ def run() -> dict:
                + "  ".join(f"{I:>7d}" for I in ITERATIONS)]
     for name in names:
         summary.append(f"  {name:>14s}: " + "  ".join(f"{ms[name][I]:7.1f}" for I in ITERATIONS))
-    summary.append("  pydensecrf / fast (median of per-frame ratios, best thread setting): "
-                   + "  ".join(f"I={I}: {result['ratio'][I]:.2f}x" for I in ITERATIONS if I > 0))
+    summary.append("  pydensecrf / fast (median of per-frame ratios, torch's threads): "
+                   + "  ".join(f"I={I}: {result['ratio'][I]:.2f}x" for I in ITERATIONS if I > 0)
+                   + "; with crf.threads=1: "
+                   + "  ".join(f"I={I}: {result['ratio_1thread'][I]:.2f}x" for I in ITERATIONS if I > 0))
     summary.append("  agreement with pydensecrf: " + "  ".join(f"{100 * result['agreement'][I]:.2f}%"
                                                              for I in ITERATIONS))
     summary.append("  accuracy gain on the NYUv2 frame, points: pydensecrf "

@@ -8,7 +8,7 @@ CRF and f_crf is 0 by definition. Both are fitted by Huber-weighted least square
 process does not bend the fit); the held-out RMSE is plain.
 
 A CRF run between two network calls slows the second (the CRF's lattice evicts the network's weights and buffers
-from the caches: measured 5-8% at 120x160 on one core). The network model carries it as one factor,
+from the caches: 5-8% in a one-off probe at 120x160 on one core; each fit finds its own value). The network model carries it as one factor,
 f_net(w, rc) (1 + crf_slowdown [I > 0]), fitted with the polynomial from samples at I = 0 and I > 0, so settings
 without a CRF are not predicted at the slower time (ours; the paper's model has no such term).
 """
