@@ -14,7 +14,7 @@ from semmap.tuning.density import density, fit_density
 from semmap.tuning.pareto import pareto_front, realtime
 from semmap.tuning.polynomial import FitError, fit_polynomial, full_terms, rmse
 from semmap.tuning.space import (MIN_AREA, Setting, accuracy_setting, candidate_settings, cells, check_setting,
-                                 parse_shard, shard_indices, timing_iterations, timing_setting)
+                                 parse_shard, shard_indices, timing_setting)
 from semmap.tuning.timing import (CRF_TERMS, TimingSample, fit_timing, is_heldout, min_timing_samples,
                                   net_terms)
 
@@ -229,7 +229,10 @@ def test_sampling_space_and_shards():
         assert (s.w, s.I) == cells(widths)[k % 12]
         t = timing_setting(k, 200, widths, 7)
         check_setting(t)
-        assert t.w == widths[k % 2] and t.I == timing_iterations(k, 2)
+        assert t.w == widths[k % 2]
+    # I in turn per width, the cycle shifted by one after each full round of 0..5
+    assert [timing_setting(k, 200, widths, 7).I for k in range(24)] == \
+        [0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 0, 0]
     # every I (0 included: the network alone) equally often among the timing samples of each width
     for w in widths:
         its = [timing_setting(k, 240, widths, 7).I for k in range(240) if widths[k % 2] == w]
