@@ -113,3 +113,21 @@ def test_train_default_output_dir_is_by_task():
     assert run.returncode == 0, run.stderr
     line = next(line for line in run.stdout.splitlines() if line.startswith("output_dir:"))
     assert Path(line.split(":", 1)[1].strip()).parts[:2] == ("outputs", "train")
+
+
+def test_ids_outside_the_class_set_are_counted_apart():
+    """A frame labelled with ids beyond the set's: counted as outside the set, not dropped or folded in."""
+    from collections import Counter
+    from types import SimpleNamespace
+
+    import torch
+
+    from semmap.data.inspect import summarize
+
+    label = torch.tensor([[1, 2, 2, 7], [0, 9, 1, 1]])
+    frame = SimpleNamespace(height=2, width=4, scene="s", depth=torch.ones(2, 4), label=label)
+    dataset = type("Fake", (), {"name": "fake", "skipped": Counter(), "__len__": lambda self: 1,
+                                "__iter__": lambda self: iter([frame])})()
+    report = summarize(dataset, progress=False, names=("unlabelled", "a", "b", "c"))
+    assert report["class_pixels"] == {"unlabelled": 1, "a": 3, "b": 2, "c": 0}
+    assert report["pixels_outside_class_set"] == 2

@@ -23,7 +23,7 @@ def summarize(dataset: RGBDDataset, progress: bool | None = None, names=CLASS_NA
     depth_min, depth_max = float("inf"), 0.0
     sizes: Counter = Counter()
     per_scene: Counter = Counter()
-    labelled = 0
+    labelled = outside = 0
     for frame in tqdm(dataset, total=len(dataset), desc=f"inspecting {dataset.name}",
                       disable=None if progress is None else not progress):
         sizes[(frame.height, frame.width)] += 1
@@ -35,7 +35,9 @@ def summarize(dataset: RGBDDataset, progress: bool | None = None, names=CLASS_NA
             depth_hist += torch.bincount(bins, minlength=DEPTH_BINS)
         if frame.label is not None:
             labelled += 1
-            class_pixels += torch.bincount(frame.label.reshape(-1), minlength=len(names))[:len(names)]
+            counts = torch.bincount(frame.label.reshape(-1), minlength=len(names))
+            class_pixels += counts[:len(names)]
+            outside += int(counts[len(names):].sum())  # ids the class set does not have
     total = int(depth_hist.sum())
     median = None
     if total:
@@ -54,6 +56,7 @@ def summarize(dataset: RGBDDataset, progress: bool | None = None, names=CLASS_NA
                     "valid_fraction": total / max(1, sum(h * w * n for (h, w), n in sizes.items()))},
         "labelled_frames": labelled,
         "class_pixels": {names[i]: int(class_pixels[i]) for i in range(len(names))},
+        "pixels_outside_class_set": outside,
     }
     if len(sizes) > 1:
         report["image_sizes"] = {f"{h}x{w}": n for (h, w), n in sizes.items()}

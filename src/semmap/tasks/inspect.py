@@ -30,6 +30,9 @@ def format_summary(report: dict) -> str:
         for name, count in report["class_pixels"].items():
             bar = "#" * round(40 * count / top) if top else ""
             lines.append(f"  {name:>15s} {100 * count / total:6.2f}%  {bar}")
+    if report.get("pixels_outside_class_set"):
+        lines.append(f"{report['pixels_outside_class_set']} labelled pixels hold ids outside the class set "
+                     f"{report.get('classes')} (not counted above)")
     return "\n".join(lines)
 
 
