@@ -10,6 +10,7 @@ bilateral_srgb: 13.0     # appearance kernel: colour width, 0..255 units
 bilateral_compat: 10.0   # its Potts weight (0 = no appearance term)
 device: ${device}        # for the fast backend: cpu | cuda | auto
 threads: null            # fast backend's torch CPU threads (null = torch's); 1 is faster on a busy machine
+downsample: 2            # fast backend: iterations before the last on every 2nd pixel (1 = all on every pixel)
 
 fast:
   _target_: semmap.refine.fast.FastDenseCRF
@@ -21,6 +22,7 @@ fast:
   bilateral_compat: ${crf.bilateral_compat}
   device: ${crf.device}
   threads: ${crf.threads}
+  downsample: ${crf.downsample}
 pydensecrf:
   _target_: semmap.refine.reference.PyDenseCRF
   iterations: ${crf.iterations}

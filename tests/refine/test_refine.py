@@ -79,11 +79,12 @@ def test_zero_iterations_is_the_upsampled_output_unchanged(make):
 
 # --- the full CRF on frames: agreement and accuracy ----------------------------------------------------
 
-def compare_backends(frames, iterations=(1, 3, 5), **params):
+def compare_backends(frames, iterations=(1, 3, 5), downsample=2, **params):
     """Per I: fraction of pixels with the same refined label, and both accuracy gains over I = 0."""
     out = {}
     for I in iterations:
-        fast, ref = FastDenseCRF(iterations=I, **params), PyDenseCRF(iterations=I, **params)
+        fast = FastDenseCRF(iterations=I, downsample=downsample, **params)
+        ref = PyDenseCRF(iterations=I, **params)
         same = total = 0
         gains = {"fast": [], "ref": []}
         for probs, rgb, label in frames:
@@ -138,6 +139,70 @@ def colour_regions(rgb: torch.Tensor, k: int = 6) -> torch.Tensor:
 
 
 @pytest.mark.slow
+def test_downsampled_mean_field_keeps_99_percent_of_pydensecrfs_labels_on_real_vga_frames(seven_scenes):
+    """The default fast path (crf.downsample=2) against pydensecrf on real 640x480 colour, as the speed issue
+    asks (>= 99% agreement), and the every-pixel path as good as identical."""
+    frames = []
+    for i in (10, 40):
+        rgb = rgb_uint8(seven_scenes[i])
+        frames.append((coarse_probs(colour_regions(rgb), seed=i), rgb, None))
+    assert frames[0][1].shape == (480, 640, 3)
+    coarse = compare_backends(frames, iterations=(1, 5))
+    assert coarse[1]["agreement"] >= 0.99 and coarse[5]["agreement"] >= 0.99, coarse
+    exact = compare_backends(frames, iterations=(5,), downsample=1)
+    assert exact[5]["agreement"] >= 0.999, exact
+    assert exact[5]["agreement"] > coarse[5]["agreement"]
+
+
+def test_downsampled_mean_field_handles_sizes_that_are_not_multiples_of_the_step(synthetic):
+    frame = synthetic[7]
+    label = frame.label[:119, :157]
+    probs, rgb = coarse_probs(label, seed=1), rgb_uint8(frame)[:119, :157].contiguous()
+    exact = FastDenseCRF(iterations=3, downsample=1)(probs, rgb)
+    base = labels(probs)
+    for step in (2, 3, 4):
+        out = FastDenseCRF(iterations=3, downsample=step)(probs, rgb)
+        assert out.shape == probs.shape and torch.allclose(out.sum(0), torch.ones(119, 157), atol=1e-5)
+        agree = float((labels(out) == labels(exact)).float().mean())
+        assert agree > 0.97, (step, agree)
+        assert accuracy(labels(out), label) > accuracy(base, label)
+
+
+def test_compiled_lattice_is_the_tensor_lattice(seven_scenes):
+    from semmap.refine.kernels import bilateral_features
+    from semmap.refine.lattice import build_lattice_tensors, group_points
+
+    rgb = rgb_uint8(seven_scenes[20])
+    g = torch.Generator().manual_seed(4)
+    cases = [(bilateral_features(rgb, 80.0, 13.0), rgb.shape[1]), (torch.rand(4000, 3, generator=g) * 7, 0),
+             (torch.rand(4000, 2, generator=g) * 30, 0)]
+    for features, row in cases:
+        compiled, tensors = build_lattice(features, row), build_lattice_tensors(features)
+        assert abs(compiled.num_points - tensors.num_points) <= max(2, tensors.num_points // 10000)
+        torch.testing.assert_close(compiled.weights, tensors.weights, atol=2e-5, rtol=0)
+        values = torch.rand(features.shape[0], 3, generator=g)
+        a, b = gaussian_filter(compiled, values), gaussian_filter(tensors, values)
+        relative = ((a - b).abs() / b.abs().clamp(min=1e-3)).flatten()
+        assert float(relative.quantile(0.999)) < 1e-4, float(relative.max())
+    flat = torch.randint(1, 50, (5000,), generator=g, dtype=torch.int32)
+    order, bags = group_points(flat, 60)
+    assert torch.equal(order.long(), torch.sort(flat, stable=True).indices)
+    assert torch.equal(bags.long()[1:], torch.cumsum(torch.bincount(flat, minlength=61)[:-1], 0)[:60])
+
+
+@pytest.mark.parametrize("largest", [5.0, 200.0])
+def test_last_step_product_is_the_softmax_of_log_probs_plus_messages(largest):
+    from semmap.refine.fast import product_normalise
+
+    g = torch.Generator().manual_seed(int(largest))
+    probs = torch.softmax(torch.randn(21, 1000, generator=g) * 4, 0)
+    messages = torch.rand(1000, 21, generator=g) * largest
+    expected = torch.softmax(probs.clamp(1e-5, 1).log() + messages.t(), 0)
+    out = product_normalise(probs.contiguous(), messages.clone())
+    torch.testing.assert_close(out, expected, atol=1e-6, rtol=1e-4)
+
+
+@pytest.mark.slow
 def test_backends_agree_on_real_7scenes_frames_with_synthetic_unaries(seven_scenes):
     frames = []
     for i in (0, 49):
@@ -171,7 +236,8 @@ def test_fast_backend_reuses_the_spatial_kernel_and_runs_without_either_term():
     none = FastDenseCRF(iterations=3, gaussian_compat=0, bilateral_compat=0)(probs, rgb)
     assert torch.allclose(none, probs.clamp(1e-5, 1) / probs.clamp(1e-5, 1).sum(0), atol=1e-6)
     ref = PyDenseCRF(iterations=2, gaussian_compat=0)(probs, rgb)
-    assert torch.allclose(FastDenseCRF(iterations=2, gaussian_compat=0)(probs, rgb), ref, atol=2e-5)
+    exact = FastDenseCRF(iterations=2, gaussian_compat=0, downsample=1)
+    assert torch.allclose(exact(probs, rgb), ref, atol=2e-5)
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
@@ -238,13 +304,18 @@ def test_nan_logits_are_an_error():
 
 
 def test_fast_backend_threads_option_is_scoped_and_checked(small):
+    import numba
+
     probs, rgb = small
-    threads = torch.get_num_threads()
+    threads, compiled = torch.get_num_threads(), numba.get_num_threads()
     other = FastDenseCRF(iterations=2, threads=threads + 1)(probs, rgb)
-    assert torch.get_num_threads() == threads  # restored
+    assert torch.get_num_threads() == threads and numba.get_num_threads() == compiled  # restored
     assert torch.allclose(other, FastDenseCRF(iterations=2)(probs, rgb), atol=1e-6)
     with pytest.raises(ConfigError, match="crf.threads"):
         FastDenseCRF(threads=0)
+    for bad in (0, 5, 1.5, True, "2"):
+        with pytest.raises(ConfigError, match="crf.downsample"):
+            FastDenseCRF(downsample=bad)
 
 
 def test_kernel_widths_too_small_for_the_lattice_are_a_config_error():

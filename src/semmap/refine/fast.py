@@ -9,10 +9,35 @@ from torch import Tensor
 
 from semmap.errors import ConfigError
 from semmap.refine.checks import CRFParameters, check_inputs
-from semmap.refine.kernels import DenseKernel, Messages, bilateral_features, dense_kernel, spatial_features
+from semmap.refine.lattice_kernels import compiled_threads, weighted_normalise
+from semmap.refine.kernels import (DenseKernel, FinalMessages, Messages, bilateral_features, dense_kernel,
+                                   spatial_features, subset_kernel)
 
 UNARY_CLIP = 1e-5  # probabilities are clipped here before -log, as pydensecrf.utils.unary_from_softmax
 _SAFE_EXP = 60.0  # while every energy is below this, plain exp(E) is safe for every pixel (see normalise_exp)
+
+
+def coarse_points(height: int, width: int, step: int, device=None) -> Tensor:
+    """(n,) int64 row-major indices of the pixels on every step-th row and column, from (0, 0)."""
+    ys = torch.arange(0, height, step, device=device)
+    xs = torch.arange(0, width, step, device=device)
+    return (ys[:, None] * width + xs[None]).reshape(-1)
+
+
+def product_normalise(probs: Tensor, messages: Tensor) -> Tensor:
+    """softmax(log clip(probs) + messages) over classes as clip(probs) * exp(messages - s), normalised.
+
+    probs (C,N) and messages (N,C), consumed -> (C,N). s = 0 while every message is <= 60 (messages are >= 0 and
+    clipped probs >= 1e-5, so nothing over- or underflows), else each pixel's largest message.
+    """
+    if float(messages.max()) <= _SAFE_EXP:
+        messages.exp_()
+    else:
+        messages.sub_(messages.amax(1, keepdim=True)).exp_()
+    if probs.device.type == "cpu":
+        return torch.from_numpy(weighted_normalise(probs.numpy(), messages.numpy(), UNARY_CLIP))
+    out = probs.clamp(UNARY_CLIP, 1.0).mul_(messages.t())
+    return out.div_(out.sum(0, keepdim=True))
 
 
 def normalise_exp(energy: Tensor) -> Tensor:
@@ -54,15 +79,23 @@ class FastDenseCRF(CRFParameters):
     Gaussian kernel exp(-|p_i-p_j|^2 / 2 gaussian_sxy^2) and bilateral kernel exp(-|p_i-p_j|^2 / 2 bilateral_sxy^2
     - |I_i-I_j|^2 / 2 bilateral_srgb^2), Potts weights *_compat. iterations = 0 returns probs unchanged.
     device: where the work runs ('cpu', 'cuda', 'cuda:1', or 'auto' = cuda when available).
-    threads: torch's CPU threads while refining (restored after); None = torch's setting. On a machine busy with
-    other work, 1 avoids threads waiting on each other at every step.
+    threads: torch's CPU threads while refining (restored after; the compiled loops use as many); None = torch's
+    setting. On a machine busy with other work, 1 avoids threads waiting on each other at every step.
+    downsample: f > 1 runs iterations 1..I-1 on every f-th pixel of every f-th row, with each kernel as wide in
+    image pixels as before, and the last iteration on every pixel, its messages sliced from the coarse q at the
+    pixel's own position and colour (about 4x less work at f = 2; 99.6% of labels as pydensecrf's on real VGA
+    frames). 1 runs every iteration on every pixel, as pydensecrf does.
     The spatial kernel depends only on the image size, so it is built once per size and kept.
     """
 
     def __init__(self, iterations: int = 5, gaussian_sxy: float = 3.0, gaussian_compat: float = 3.0,
                  bilateral_sxy: float = 80.0, bilateral_srgb: float = 13.0, bilateral_compat: float = 10.0,
-                 device: str = "cpu", threads: int | None = None):
+                 device: str = "cpu", threads: int | None = None, downsample: int = 2):
         super().__init__(iterations, gaussian_sxy, gaussian_compat, bilateral_sxy, bilateral_srgb, bilateral_compat)
+        if isinstance(downsample, bool) or downsample not in (1, 2, 3, 4):
+            raise ConfigError(f"crf.downsample must be 1, 2, 3 or 4 (1 = every iteration on every pixel), got "
+                              f"{downsample}")
+        self.downsample = int(downsample)
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(device)
@@ -72,13 +105,15 @@ class FastDenseCRF(CRFParameters):
         self._spatial: OrderedDict[tuple, DenseKernel] = OrderedDict()
 
     def _repr_fields(self) -> list[str]:
-        return super()._repr_fields() + [f"device='{self.device}'", f"threads={self.threads}"]
+        return super()._repr_fields() + [f"device='{self.device}'", f"threads={self.threads}",
+                                         f"downsample={self.downsample}"]
 
-    def spatial_kernel(self, height: int, width: int) -> DenseKernel:
-        """The Gaussian kernel of an image size (built on first use, the last 4 sizes kept)."""
-        key = (height, width)
+    def spatial_kernel(self, height: int, width: int, step: int = 1) -> DenseKernel:
+        """The Gaussian kernel of a grid of pixels `step` apart (built on first use, the last 4 grids kept)."""
+        key = (height, width, step)
         if key not in self._spatial:
-            self._spatial[key] = dense_kernel(spatial_features(height, width, self.gaussian_sxy, self.device))
+            self._spatial[key] = dense_kernel(spatial_features(height, width, self.gaussian_sxy / step,
+                                                               self.device))
             while len(self._spatial) > 4:
                 self._spatial.popitem(last=False)
         self._spatial.move_to_end(key)
@@ -95,15 +130,40 @@ class FastDenseCRF(CRFParameters):
             torch.set_num_threads(saved)
 
     def _refine(self, probs: Tensor, rgb) -> Tensor:
-        probs, rgb = check_inputs(probs, rgb)
+        with compiled_threads(torch.get_num_threads()):
+            return self._refine_checked(*check_inputs(probs, rgb))
+
+    def _refine_checked(self, probs: Tensor, rgb: Tensor) -> Tensor:
         C, H, W = probs.shape
         if self.iterations == 0:
             return probs
+        if self.downsample > 1 and (self.gaussian_compat > 0 or self.bilateral_compat > 0):
+            return self._refine_coarse(probs, rgb)
         kernels = []
         if self.gaussian_compat > 0:
             kernels.append((self.spatial_kernel(H, W), self.gaussian_compat))
         if self.bilateral_compat > 0:
             features = bilateral_features(rgb.to(self.device), self.bilateral_sxy, self.bilateral_srgb)
-            kernels.append((dense_kernel(features), self.bilateral_compat))
+            kernels.append((dense_kernel(features, row=W), self.bilateral_compat))
         q = mean_field(probs.to(self.device).reshape(C, -1).t().contiguous(), kernels, self.iterations)
         return q.t().reshape(C, H, W).to(probs.device)
+
+    def _refine_coarse(self, probs: Tensor, rgb: Tensor) -> Tensor:
+        """Iterations 1..I-1 on every f-th pixel of every f-th row (f = downsample), the last on all pixels: each
+        pixel's final message comes from the coarse q, sliced at its own colour and position."""
+        C, H, W = probs.shape
+        f = self.downsample
+        probs = probs.to(self.device)
+        h, w = -(-H // f), -(-W // f)
+        coarse = probs[:, ::f, ::f].reshape(C, -1).t().contiguous()  # (n,C)
+        kernels, bilateral = [], None
+        if self.gaussian_compat > 0:
+            kernels.append((self.spatial_kernel(h, w, f), self.gaussian_compat))
+        if self.bilateral_compat > 0:
+            features = bilateral_features(rgb.to(self.device), self.bilateral_sxy, self.bilateral_srgb)
+            bilateral = subset_kernel(features, coarse_points(H, W, f, self.device), row=W)
+            kernels.append((bilateral.kernel, self.bilateral_compat))
+        q = mean_field(coarse, kernels, self.iterations - 1)  # (n,C)
+        final = FinalMessages(bilateral, self.bilateral_compat, (H, W), f,
+                              kernels[0][0] if self.gaussian_compat > 0 else None, self.gaussian_compat)
+        return product_normalise(probs.reshape(C, -1), final(q)).reshape(C, H, W)

@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from semmap.refine.lattice import Lattice, blur, build_lattice, slice_, splat, splat_weights
+from semmap.refine.lattice import Lattice, blur, build_lattice, restrict, slice_, splat, splat_weights
 
 
 def spatial_features(height: int, width: int, sxy: float, device=None) -> Tensor:
@@ -46,9 +46,10 @@ class DenseKernel:
         return Messages([(self, weight)])(q)
 
 
-def dense_kernel(features: Tensor) -> DenseKernel:
-    """The normalised kernel over points with features (N,d), already divided by the kernel widths."""
-    lattice = build_lattice(features)
+def dense_kernel(features: Tensor, row: int = 0) -> DenseKernel:
+    """The normalised kernel over points with features (N,d), already divided by the kernel widths (row: the
+    image width when they are pixels in row-major order, see build_lattice)."""
+    lattice = build_lattice(features, row)
     # splat of ones: each lattice point's total barycentric weight
     ones = torch.bincount(lattice.offsets.reshape(-1), lattice.weights.reshape(-1), minlength=lattice.num_points + 1)
     norm = (slice_(lattice, blur(lattice, ones.to(torch.float32)[:, None]))[:, 0] + 1e-20).rsqrt()
@@ -95,5 +96,65 @@ class Messages:
         for index, weights in self.blur:
             table = F.embedding_bag(index, table, self.blur_bags, mode="sum", per_sample_weights=weights,
                                     include_last_offset=True)
+        return F.embedding_bag(self.index, table, self.bags, mode="sum", per_sample_weights=self.weights,
+                               include_last_offset=True)
+
+
+@dataclass(frozen=True)
+class SubsetKernel:
+    """The normalised kernel of a subset of the points (their lattice values splatted from the subset alone),
+    with the lattice and normalisation of all points, to slice the subset's messages at every point."""
+
+    kernel: DenseKernel  # over the subset
+    lattice: Lattice  # over all points
+    norm: Tensor  # (N,) 1 / sqrt(K 1) at every point, K 1 sliced from the subset's splat of ones
+
+
+
+def subset_kernel(features: Tensor, points: Tensor, row: int = 0) -> SubsetKernel:
+    """The kernel of points (n,) int64 of all points with features (N,d), in the lattice of all of them."""
+    lattice = build_lattice(features, row)
+    sub = restrict(lattice, points)
+    ones = torch.bincount(sub.offsets.reshape(-1), sub.weights.reshape(-1), minlength=lattice.num_points + 1)
+    norm = (slice_(lattice, blur(lattice, ones.to(torch.float32)[:, None]))[:, 0] + 1e-20).rsqrt()
+    sub_norm = norm.index_select(0, points)
+    return SubsetKernel(DenseKernel(sub, sub_norm, splat_weights(sub, sub_norm)), lattice, norm)
+
+
+class FinalMessages:
+    """The last mean-field step's messages at every pixel from a coarse q (n,C) on every f-th pixel of every f-th
+    row: the bilateral kernel sliced at each pixel's own position and colour, plus the spatial message of the
+    coarse pixel whose block holds it, in one gather over both tables."""
+
+    def __init__(self, bilateral: SubsetKernel | None, bilateral_weight: float, size: tuple[int, int], step: int,
+                 spatial: DenseKernel | None, spatial_weight: float):
+        H, W = size
+        self.bilateral, self.spatial, self.spatial_weight = bilateral, spatial, spatial_weight
+        parts, weights = [], []
+        rows = 0
+        if bilateral is not None:
+            lat = bilateral.lattice
+            parts.append(lat.offsets)
+            weights.append(lat.weights * (bilateral.norm * (lat.alpha * bilateral_weight))[:, None])
+            rows = lat.num_points + 1
+        if spatial is not None:
+            ys = torch.arange(H, device=spatial.norm.device) // step
+            xs = torch.arange(W, device=spatial.norm.device) // step
+            block = (ys[:, None] * (-(-W // step)) + xs[None]).reshape(-1, 1) + rows
+            parts.append(block.to(torch.int32))
+            weights.append(torch.ones(H * W, 1, device=spatial.norm.device))
+        index = torch.cat(parts, 1)
+        self.index = index.reshape(-1)
+        self.weights = torch.cat(weights, 1).reshape(-1)
+        self.bags = torch.arange(0, index.numel() + 1, index.shape[1], dtype=index.dtype, device=index.device)
+
+    def __call__(self, q: Tensor) -> Tensor:
+        """q (n,C) on the coarse pixels -> messages (N,C) at every pixel."""
+        tables = []
+        if self.bilateral is not None:
+            tables.append(self.bilateral.kernel.lattice_values(q))
+        if self.spatial is not None:
+            tables.append(self.spatial.apply(q, self.spatial_weight))
+        table = tables[0] if len(tables) == 1 else torch.cat(tables)
         return F.embedding_bag(self.index, table, self.bags, mode="sum", per_sample_weights=self.weights,
                                include_last_offset=True)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import torch
@@ -21,6 +22,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from semmap.errors import ConfigError
+from semmap.refine import lattice_kernels
 
 _MAX_CODE = 2**62
 
@@ -32,8 +34,9 @@ class Lattice:
     offsets (N,d+1) int32 in 1..M, weights (N,d+1) float: simplex vertices and barycentric weights per point.
     blur_index (d+1,3(M+1)) int32: per axis, each lattice point, then its two neighbours along the axis (0 =
     none), so that the blur along an axis is one weighted gather with blur_weights (1, 1/2, 1/2) in bags of 3.
-    splat_order (N*(d+1),) int32: the entries of offsets.flatten() grouped by lattice point; splat_points (int32)
-    the point of each; splat_bags (M+1,) int32: where each lattice point's group starts.
+    The splat's grouping (found on first use): splat_order (N*(d+1),) int32, the entries of offsets.flatten()
+    grouped by lattice point; splat_points (int32) the point of each; splat_bags (M+1,) int32: where each lattice
+    point's group starts.
     """
 
     offsets: Tensor
@@ -41,9 +44,6 @@ class Lattice:
     blur_index: Tensor
     blur_bags: Tensor
     blur_weights: Tensor
-    splat_order: Tensor
-    splat_points: Tensor
-    splat_bags: Tensor
 
     @property
     def dim(self) -> int:
@@ -51,12 +51,28 @@ class Lattice:
 
     @property
     def num_points(self) -> int:
-        return self.splat_bags.shape[0] - 1
+        return self.blur_bags.shape[0] - 2
 
     @property
     def alpha(self) -> float:
         """The lattice's constant output scale, 1 / (1 + 2^-d)."""
         return 1.0 / (1.0 + 2.0 ** (-self.dim))
+
+    @cached_property
+    def _grouping(self) -> tuple[Tensor, Tensor]:
+        return group_points(self.offsets.reshape(-1), self.num_points)
+
+    @property
+    def splat_order(self) -> Tensor:
+        return self._grouping[0]
+
+    @cached_property
+    def splat_points(self) -> Tensor:
+        return torch.div(self.splat_order, self.dim + 1, rounding_mode="floor")
+
+    @property
+    def splat_bags(self) -> Tensor:
+        return self._grouping[1]
 
 
 def _unique(codes: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -126,22 +142,81 @@ def simplices(features: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     return rem0, rank, bary
 
 
-def build_lattice(features: Tensor) -> Lattice:
-    """Embed points with features (N,d) float32 (divided by the kernel widths) in the permutohedral lattice."""
-    N, d = features.shape
-    dev = features.device
-    rem0, rank, weights = simplices(features)
-    # codes: coordinate i of a lattice point contributes (k_i - lo_i) * stride_i; vertices stay within 2d of
-    # rem0 and so do their blur neighbours, so the bounds below hold them all
-    corner = rem0[:d].long()
-    lo = corner.amin(1) - 2 * d - 1
-    span = corner.amax(1) - lo + 2 * d + 2
+def build_lattice(features: Tensor, row: int = 0) -> Lattice:
+    """Embed points with features (N,d) float32 (divided by the kernel widths) in the permutohedral lattice:
+    compiled loops on the CPU (lattice_kernels), tensor operations elsewhere; the same lattice either way.
+    row: the image width when the points are pixels in row-major order (0 if not; it only saves work)."""
+    if features.device.type == "cpu":
+        return _build_lattice_compiled(features, row)
+    return build_lattice_tensors(features)
+
+
+def _code_radix(corner_lo: Tensor, corner_hi: Tensor, d: int) -> tuple[Tensor, list[int]]:
+    """lo (d,) int64 and strides of the mixed-radix codes of lattice points whose 0-coloured vertices lie in
+    [corner_lo, corner_hi]: vertices stay within 2d of them and so do their blur neighbours."""
+    lo = corner_lo - 2 * d - 1
+    span = corner_hi - lo + 2 * d + 2
     strides = [1] * d
     for i in range(d - 2, -1, -1):
         strides[i] = strides[i + 1] * int(span[i + 1])
     if strides[0] * int(span[0]) * (d + 1) ** d >= _MAX_CODE:
         raise ConfigError(f"the CRF lattice of these {d}-D features is too large to index in 64 bits: the kernel "
                           "widths (crf.*_sxy, crf.bilateral_srgb) are too small for the image")
+    return lo, strides
+
+
+def _blur_steps(strides: list[int], d: int) -> list[int]:
+    """Per lattice axis, the code difference to a point's neighbours along it (key - 1, except key + d on it)."""
+    total = sum(strides)
+    return [total - ((d + 1) * strides[axis] if axis < d else 0) for axis in range(d + 1)]
+
+
+def _assemble(offsets: Tensor, weights: Tensor, blur_index: Tensor) -> Lattice:
+    """The Lattice of offsets (N,d+1) int32, weights (N,d+1) float32 and blur_index (d+1,M+1,3) int32."""
+    d = offsets.shape[1] - 1
+    M = blur_index.shape[1] - 1
+    dev = offsets.device
+    blur_bags = torch.arange(0, 3 * (M + 1) + 1, 3, dtype=torch.int32, device=dev)
+    blur_weights = torch.tensor([1.0, 0.5, 0.5], device=dev).repeat(M + 1)
+    return Lattice(offsets, weights, blur_index.reshape(d + 1, -1), blur_bags, blur_weights)
+
+
+def group_points(flat: Tensor, num_points: int) -> tuple[Tensor, Tensor]:
+    """Entries flat (K,) int32 of lattice points 1..num_points grouped by point: a stable order (K,) int32 and
+    bags (num_points+1,) int32, where each point's group starts."""
+    if flat.device.type == "cpu":
+        order, bags = lattice_kernels.group_by_point(flat.numpy(), num_points)
+        return torch.from_numpy(order), torch.from_numpy(bags)
+    order = _stable_argsort(flat, num_points)
+    bags = torch.zeros(num_points + 1, dtype=torch.int32, device=flat.device)
+    bags[1:] = torch.bincount(flat, minlength=num_points + 1)[:-1].cumsum(0)
+    return order, bags
+
+
+def _build_lattice_compiled(features: Tensor, row: int) -> Lattice:
+    N, d = features.shape
+    rem0, rank, bary = lattice_kernels.simplices(np.ascontiguousarray(features.numpy(), dtype=np.float32))
+    lo, strides = _code_radix(*(torch.from_numpy(b) for b in lattice_kernels.corner_bounds(rem0, d)), d)
+    capacity = 1 << 16
+    while True:
+        offsets, codes, keys, values = lattice_kernels.vertices(rem0, rank, lo.numpy(), np.array(strides), capacity,
+                                                                 row)
+        if offsets.shape[0] == N:
+            break
+        capacity *= 4
+    blur_index = lattice_kernels.blur_neighbours(codes, keys, values, np.array(_blur_steps(strides, d)))
+    return _assemble(torch.from_numpy(offsets), torch.from_numpy(bary), torch.from_numpy(blur_index))
+
+
+def build_lattice_tensors(features: Tensor) -> Lattice:
+    """build_lattice as tensor operations (any device): lattice points numbered in the order of their codes."""
+    N, d = features.shape
+    dev = features.device
+    rem0, rank, weights = simplices(features)
+    # codes: coordinate i of a lattice point contributes (k_i - lo_i) * stride_i; vertices stay within 2d of
+    # rem0 and so do their blur neighbours, so the bounds below hold them all
+    corner = rem0[:d].long()
+    lo, strides = _code_radix(corner.amin(1), corner.amax(1), d)
     stride = torch.tensor(strides, dtype=torch.int64, device=dev)
     base = ((corner - lo[:, None]) * stride[:, None]).sum(0)  # (N,) code of each point's 0-coloured vertex
     irank = rank.long()
@@ -161,19 +236,18 @@ def build_lattice(features: Tensor) -> Lattice:
     offsets = vertex_point[s_inverse]  # (N,d+1)
     blur_index = torch.zeros(d + 1, M + 1, 3, dtype=torch.int32, device=dev)
     blur_index[:, :, 0] = torch.arange(M + 1, dtype=torch.int32, device=dev)
-    for axis in range(d + 1):  # neighbour n1 = key - 1 except key + d on the axis, n2 = the opposite
-        step = total - ((d + 1) * strides[axis] if axis < d else 0)
+    for axis, step in enumerate(_blur_steps(strides, d)):
         for side, code in enumerate((codes - step, codes + step)):
             pos = torch.searchsorted(codes, code).clamp_(max=M - 1)
             blur_index[axis, 1:, side + 1] = torch.where(codes[pos] == code, pos + 1, 0).to(torch.int32)
-    flat = offsets.reshape(-1)
-    order = _stable_argsort(flat, M)
-    bags = torch.zeros(M + 1, dtype=torch.int32, device=dev)
-    bags[1:] = torch.bincount(flat, minlength=M + 1)[:-1].cumsum(0)
-    blur_bags = torch.arange(0, 3 * (M + 1) + 1, 3, dtype=torch.int32, device=dev)
-    blur_weights = torch.tensor([1.0, 0.5, 0.5], device=dev).repeat(M + 1)
-    return Lattice(offsets, weights.t().contiguous(), blur_index.reshape(d + 1, -1), blur_bags, blur_weights, order,
-                   torch.div(order, d + 1, rounding_mode="floor"), bags)
+    return _assemble(offsets, weights.t().contiguous(), blur_index)
+
+
+def restrict(lattice: Lattice, points: Tensor) -> Lattice:
+    """The lattice of a subset of its points (indices (n,) int64): the same lattice points and blur, with the
+    subset's simplices and splat order (points numbered 0..n-1 in the order given)."""
+    return Lattice(lattice.offsets.index_select(0, points), lattice.weights.index_select(0, points),
+                   lattice.blur_index, lattice.blur_bags, lattice.blur_weights)
 
 
 def splat_weights(lattice: Lattice, scale: Tensor | None = None) -> Tensor:

@@ -1,0 +1,254 @@
+"""The permutohedral lattice build of lattice.build_lattice as compiled loops (Numba), for the CPU.
+
+Same lattice: the same enclosing simplices, barycentric weights and blur neighbours, found with one hash table
+of the int64 vertex codes instead of sorts over all N * (d+1) vertices. Lattice points are numbered in order of
+first appearance (the tensor build numbers them by code); filters do not depend on the numbering. Neighbouring
+pixels mostly share a simplex, so a point whose simplex equals the previous point's reuses its vertices.
+Compiled on first use and cached on disk (a few seconds, once per machine).
+"""
+
+from __future__ import annotations
+
+import math
+from contextlib import contextmanager
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+_EMPTY = np.int64(-1)
+
+
+_CHUNK = 4096  # points per parallel task
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def simplices(features: np.ndarray):
+    """features (N,d) float32 -> rem0 (N,d+1) int64 (the 0-coloured vertex), rank (N,d+1) int64, bary (N,d+1)
+    float32: lattice.simplices' arithmetic, one point at a time (chunks of points in parallel)."""
+    N, d = features.shape
+    d1 = d + 1
+    scale = np.empty(d, np.float32)
+    for m in range(d):
+        scale[m] = math.sqrt(2.0 / 3.0) * d1 / math.sqrt((m + 1) * (m + 2))
+    rem0 = np.empty((N, d1), np.int64)
+    rank = np.empty((N, d1), np.int64)
+    bary = np.empty((N, d1), np.float32)
+    for chunk in prange((N + _CHUNK - 1) // _CHUNK):
+        _simplices_of(features, scale, rem0, rank, bary, chunk * _CHUNK, min(N, (chunk + 1) * _CHUNK))
+    return rem0, rank, bary
+
+
+@njit(cache=True, nogil=True)
+def _simplices_of(features, scale, rem0, rank, bary, start, stop):
+    """simplices of points start..stop-1, written into rem0, rank and bary."""
+    d = features.shape[1]
+    d1 = d + 1
+    down = np.float32(1.0 / d1)
+    elevated = np.empty(d1, np.float32)
+    diff = np.empty(d1, np.float32)
+    placed = np.empty(d1, np.float32)
+    counts = np.empty(d1, np.int64)
+    for n in range(start, stop):
+        # row j of the elevation: sum_{m>=j} c_m - j c_{j-1}, c_m = f_m scale_m
+        tail = np.float32(0.0)
+        for j in range(d, -1, -1):
+            if j < d:
+                tail += features[n, j] * scale[j]
+            elevated[j] = tail - (j * features[n, j - 1] * scale[j - 1] if j > 0 else np.float32(0.0))
+        vsum = 0
+        for j in range(d1):
+            v = np.rint(elevated[j] * down)
+            rem0[n, j] = np.int64(v) * d1
+            diff[j] = elevated[j] - np.float32(v * d1)
+            vsum += np.int64(v)
+        for j in range(d1):
+            counts[j] = 0
+        for a in range(d):  # branch-free: the comparisons are as good as random
+            for b in range(a + 1, d1):
+                c = np.int64(diff[a] < diff[b])
+                counts[a] += c
+                counts[b] += 1 - c
+        for j in range(d1):
+            r = counts[j] + vsum
+            wrap = (r // d1) * d1
+            rank[n, j] = r - wrap
+            rem0[n, j] -= wrap
+            diff[j] += np.float32(wrap)
+        for j in range(d1):
+            placed[d - rank[n, j]] = diff[j] * down
+        for j in range(1, d1):
+            bary[n, j] = placed[j] - placed[j - 1]
+        bary[n, 0] = np.float32(1.0) + placed[0] - placed[d]
+    return rem0, rank, bary
+
+
+@njit(cache=True, nogil=True)
+def _insert(table_keys, table_values, key, value) -> int:
+    """Insert key -> value unless present; returns the stored value. Linear probing, power-of-two size."""
+    mask = table_keys.shape[0] - 1
+    slot = (key * np.int64(0x9E3779B97F4A7C15)) >> np.int64(20) & mask
+    while True:
+        found = table_keys[slot]
+        if found == key:
+            return table_values[slot]
+        if found == _EMPTY:
+            table_keys[slot] = key
+            table_values[slot] = value
+            return value
+        slot = (slot + 1) & mask
+
+
+@njit(cache=True, nogil=True)
+def _find(table_keys, table_values, key) -> int:
+    """The value of key, -1 when absent."""
+    mask = table_keys.shape[0] - 1
+    slot = (key * np.int64(0x9E3779B97F4A7C15)) >> np.int64(20) & mask
+    while True:
+        found = table_keys[slot]
+        if found == key:
+            return table_values[slot]
+        if found == _EMPTY:
+            return -1
+        slot = (slot + 1) & mask
+
+
+@njit(cache=True, nogil=True)
+def _same_simplex(rem0, rank, a, b) -> bool:
+    for j in range(rem0.shape[1]):
+        if rem0[a, j] != rem0[b, j] or rank[a, j] != rank[b, j]:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def vertices(rem0, rank, lo, strides, capacity, row):
+    """The lattice points of the simplices: offsets (N,d+1) int32 (1-based point of each vertex), codes (M,) int64
+    of the points in order of first appearance, or an empty offsets array when more than capacity/2 points
+    appear (the caller retries with a larger table). lo (d,), strides (d,) int64: the code's mixed radix. row:
+    the points' image width when they are pixels in row-major order (0 if not): a point whose simplex is its left
+    or upper neighbour's takes its vertices from there."""
+    N, d1 = rem0.shape
+    d = d1 - 1
+    table_keys = np.full(capacity, _EMPTY, np.int64)
+    table_values = np.empty(capacity, np.int64)
+    codes = np.empty(capacity // 2, np.int64)
+    offsets = np.empty((N, d1), np.int32)
+    by_rank = np.empty(d1, np.int64)
+    total = np.int64(0)
+    for i in range(d):
+        total += strides[i]
+    M = 0
+    for n in range(N):
+        source = -1
+        if n > 0 and _same_simplex(rem0, rank, n, n - 1):
+            source = n - 1
+        elif row > 0 and n >= row and _same_simplex(rem0, rank, n, n - row):
+            source = n - row
+        if source >= 0:
+            for r in range(d1):
+                offsets[n, r] = offsets[source, r]
+            continue
+        code = np.int64(0)
+        for i in range(d1):  # by_rank[k]: the coded stride of the coordinate of rank k (0 for the last)
+            by_rank[rank[n, i]] = strides[i] if i < d else 0
+            if i < d:
+                code += (rem0[n, i] - lo[i]) * strides[i]
+        for r in range(d1):
+            if r > 0:  # vertex r moves by (r, ..., r) - (d+1) e_i for the coordinates of rank > d - r
+                code += total - d1 * by_rank[d - r + 1]
+            index = _insert(table_keys, table_values, code, M)
+            if index == M:
+                if M == codes.shape[0]:
+                    return np.empty((0, d1), np.int32), codes[:0], table_keys, table_values
+                codes[M] = code
+                M += 1
+            offsets[n, r] = index + 1
+    return offsets, codes[:M], table_keys, table_values
+
+
+@njit(cache=True, nogil=True)
+def blur_neighbours(codes, table_keys, table_values, steps):
+    """(d+1, M+1, 3) int32: per axis, each point (1-based; row 0 the empty point) then its neighbours at code -
+    step and code + step (0 = none)."""
+    M = codes.shape[0]
+    axes = steps.shape[0]
+    out = np.zeros((axes, M + 1, 3), np.int32)
+    for axis in range(axes):
+        for m in range(M):
+            out[axis, m + 1, 0] = m + 1
+            out[axis, m + 1, 1] = _find(table_keys, table_values, codes[m] - steps[axis]) + 1
+            out[axis, m + 1, 2] = _find(table_keys, table_values, codes[m] + steps[axis]) + 1
+    return out
+
+
+@njit(cache=True, nogil=True)
+def group_by_point(flat, num_points):
+    """A stable counting sort of flat (K,) int32 lattice points in 1..num_points: order (K,) int32 and bags
+    (num_points+1,) int32, where point p's entries start (bags[0] = 0 for the empty point)."""
+    counts = np.zeros(num_points + 2, np.int64)
+    for k in range(flat.shape[0]):
+        counts[flat[k] + 1] += 1
+    for p in range(1, num_points + 2):
+        counts[p] += counts[p - 1]
+    bags = counts[:num_points + 1].astype(np.int32)
+    order = np.empty(flat.shape[0], np.int32)
+    for k in range(flat.shape[0]):
+        p = flat[k]
+        order[counts[p]] = k
+        counts[p] += 1
+    return order, bags
+
+
+_TILE = 256  # pixels per tile of weighted_normalise: their rows of factors stay in the L1 cache
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def weighted_normalise(probs, factors, clip):
+    """out (C,N) = clip(probs) (C,N) * factors (N,C) transposed, each column divided by its sum: a pixel's
+    normalised product of its clipped probabilities and exp(messages). Tiles of pixels in parallel, each class
+    row of a tile in turn (contiguous in probs and out)."""
+    C, N = probs.shape
+    low = np.float32(clip)
+    out = np.empty((C, N), np.float32)
+    for tile in prange((N + _TILE - 1) // _TILE):
+        start = tile * _TILE
+        stop = min(N, start + _TILE)
+        total = np.zeros(stop - start, np.float32)
+        for c in range(C):
+            for i in range(start, stop):
+                v = max(probs[c, i], low) * factors[i, c]
+                out[c, i] = v
+                total[i - start] += v
+        for i in range(stop - start):
+            total[i] = np.float32(1.0) / total[i]
+        for c in range(C):
+            for i in range(start, stop):
+                out[c, i] *= total[i - start]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def corner_bounds(rem0, d):
+    """(lo (d,), hi (d,)) int64: the smallest and largest of the first d coordinates of rem0 (N,d+1)."""
+    lo = rem0[0, :d].astype(np.int64)
+    hi = rem0[0, :d].astype(np.int64)
+    for n in range(rem0.shape[0]):
+        for i in range(d):
+            v = rem0[n, i]
+            if v < lo[i]:
+                lo[i] = v
+            elif v > hi[i]:
+                hi[i] = v
+    return lo, hi
+
+
+@contextmanager
+def compiled_threads(count: int):
+    """Run the parallel loops above on `count` threads (at most the machine's) inside the block."""
+    before = numba.get_num_threads()
+    numba.set_num_threads(max(1, min(int(count), numba.config.NUMBA_NUM_THREADS)))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
