@@ -1,5 +1,6 @@
 """Dense CRF at 640x480 with 21 labels, as a user runs it: a new real frame every call, I = 0, 1, 3, 5, the fast
-backend against pydensecrf on the same frames in the same run.
+backend (its default crf.downsample=2, with one thread, and with crf.downsample=1) against pydensecrf on the same
+frames in the same run.
 
 Frames: the 50 real 7-Scenes colour frames of ../shared/data (each call a different one, so the bilateral lattice
 is built anew every call, as in a live run), with unaries shaped like a segmenter's upsampled 1/8 output
@@ -90,20 +91,22 @@ def run() -> dict:
     result = {"frames": frame_source, "unaries": f"coarse_probs of the {label_source} ground truth",
               "image_size": list(label.shape), "labels": int(frames[0][0].shape[0]), "threads": threads,
               "iterations": list(ITERATIONS), "frames_per_iteration": len(frames), "ms": {}, "ratio": {},
-              "ratio_1thread": {}, "agreement": {}, "acc_gain": {"pydensecrf": {}, "fast": {}}, "load_average": {}}
+              "ratio_1thread": {}, "ratio_every_pixel": {},
+              "agreement": {}, "agreement_every_pixel": {}, "acc_gain": {"pydensecrf": {}, "fast": {}}, "load_average": {}}
     cold = FastDenseCRF(iterations=5)
     result["fast_cold_ms"] = timed(cold, *frames[0])[0]  # builds the spatial kernel of this image size
-    names = ("pydensecrf", "fast", "fast_1thread")
+    names = ("pydensecrf", "fast", "fast_1thread", "fast_every_pixel")
     ms = {name: {} for name in names}
     nyu_probs = coarse_probs(label, seed=0)
     base = labels(nyu_probs)
     for I in ITERATIONS:
         variants = {"pydensecrf": (PyDenseCRF(iterations=I), None), "fast": (FastDenseCRF(iterations=I), None),
-                    "fast_1thread": (FastDenseCRF(iterations=I), 1)}
+                    "fast_1thread": (FastDenseCRF(iterations=I), 1),
+                    "fast_every_pixel": (FastDenseCRF(iterations=I, downsample=1), None)}
         for refine, t in variants.values():  # one warm-up call each, on a frame not timed below
             timed(refine, *warm, threads=t)
         times = {name: [] for name in names}
-        agree = []
+        agree, agree_every_pixel = [], []
         for k, (probs, rgb) in enumerate(frames):
             order = names if k % 2 == 0 else names[::-1]
             outs = {}
@@ -111,13 +114,18 @@ def run() -> dict:
                 refine, t = variants[name]
                 elapsed, outs[name] = timed(refine, probs, rgb, threads=t)
                 times[name].append(elapsed)
-            agree.append(float((labels(outs["pydensecrf"]) == labels(outs["fast"])).float().mean()))
+            reference = labels(outs["pydensecrf"])
+            agree.append(float((reference == labels(outs["fast"])).float().mean()))
+            agree_every_pixel.append(float((reference == labels(outs["fast_every_pixel"])).float().mean()))
         for name in names:
             ms[name][I] = statistics.median(times[name])
         result["ratio"][I] = statistics.median(p / f for p, f in zip(times["pydensecrf"], times["fast"]))
         result["ratio_1thread"][I] = statistics.median(p / f for p, f in zip(times["pydensecrf"],
                                                                              times["fast_1thread"]))
+        result["ratio_every_pixel"][I] = statistics.median(p / f for p, f in zip(times["pydensecrf"],
+                                                                                 times["fast_every_pixel"]))
         result["agreement"][I] = statistics.fmean(agree)
+        result["agreement_every_pixel"][I] = statistics.fmean(agree_every_pixel)
         result["load_average"][I] = os.getloadavg()[0]
         for name in ("pydensecrf", "fast"):
             refined = labels(variants[name][0](nyu_probs, nyu_rgb))
@@ -134,9 +142,13 @@ def run() -> dict:
     summary.append("  pydensecrf / fast (median of per-frame ratios, torch's threads): "
                    + "  ".join(f"I={I}: {result['ratio'][I]:.2f}x" for I in ITERATIONS if I > 0)
                    + "; with crf.threads=1: "
-                   + "  ".join(f"I={I}: {result['ratio_1thread'][I]:.2f}x" for I in ITERATIONS if I > 0))
+                   + "  ".join(f"I={I}: {result['ratio_1thread'][I]:.2f}x" for I in ITERATIONS if I > 0)
+                   + "; crf.downsample=1: "
+                   + "  ".join(f"I={I}: {result['ratio_every_pixel'][I]:.2f}x" for I in ITERATIONS if I > 0))
     summary.append("  agreement with pydensecrf: " + "  ".join(f"{100 * result['agreement'][I]:.2f}%"
-                                                             for I in ITERATIONS))
+                                                             for I in ITERATIONS)
+                   + "; crf.downsample=1: " + "  ".join(f"{100 * result['agreement_every_pixel'][I]:.2f}%"
+                                                       for I in ITERATIONS))
     summary.append("  accuracy gain on the NYUv2 frame, points: pydensecrf "
                    + " ".join(f"{100 * v:+.2f}" for v in result["acc_gain"]["pydensecrf"].values())
                    + " | fast " + " ".join(f"{100 * v:+.2f}" for v in result["acc_gain"]["fast"].values()))

@@ -9,7 +9,7 @@ from torch import Tensor
 
 from semmap.errors import ConfigError
 from semmap.refine.checks import CRFParameters, check_inputs
-from semmap.refine.lattice_kernels import compiled_threads, weighted_normalise
+from semmap.refine.lattice_kernels import compiled_threads, weighted_normalise, weighted_normalise_rows
 from semmap.refine.kernels import (DenseKernel, FinalMessages, Messages, bilateral_features, dense_kernel,
                                    spatial_features, subset_kernel)
 
@@ -24,16 +24,21 @@ def coarse_points(height: int, width: int, step: int, device=None) -> Tensor:
     return (ys[:, None] * width + xs[None]).reshape(-1)
 
 
+def safe_exp(messages: Tensor) -> Tensor:
+    """exp(messages - s) in place for messages (N,C) >= 0: s = 0 while every message is <= 60, else each row's
+    largest (a common factor per pixel, which its normalisation removes)."""
+    if float(messages.max()) <= _SAFE_EXP:
+        return messages.exp_()
+    return messages.sub_(messages.amax(1, keepdim=True)).exp_()
+
+
 def product_normalise(probs: Tensor, messages: Tensor) -> Tensor:
     """softmax(log clip(probs) + messages) over classes as clip(probs) * exp(messages - s), normalised.
 
     probs (C,N) and messages (N,C), consumed -> (C,N). s = 0 while every message is <= 60 (messages are >= 0 and
     clipped probs >= 1e-5, so nothing over- or underflows), else each pixel's largest message.
     """
-    if float(messages.max()) <= _SAFE_EXP:
-        messages.exp_()
-    else:
-        messages.sub_(messages.amax(1, keepdim=True)).exp_()
+    messages = safe_exp(messages)
     if probs.device.type == "cpu":
         return torch.from_numpy(weighted_normalise(probs.numpy(), messages.numpy(), UNARY_CLIP))
     out = probs.clamp(UNARY_CLIP, 1.0).mul_(messages.t())
@@ -55,19 +60,26 @@ def normalise_exp(energy: Tensor) -> Tensor:
     return energy.div_(total)
 
 
-def mean_field(probs: Tensor, kernels: list[tuple[DenseKernel, float]], iterations: int) -> Tensor:
+def mean_field(probs: Tensor, kernels: list[tuple[DenseKernel, float]], iterations: int,
+               messages: Messages | None = None) -> Tensor:
     """Q = softmax(-U), then I times Q = softmax(-U + sum_k w_k K~_k Q), with U = -log(probs) (N,C) -> Q (N,C).
 
     This is pydensecrf's DenseCRF::inference with Potts compatibilities: kernel k's message is w_k K~_k Q
     (its filter includes the pixel itself), and each iteration updates all pixels at once. probs are clipped to
     [1e-5, 1] first, as pydensecrf.utils.unary_from_softmax does (so Q0 = the clipped probs, renormalised).
+    messages: the kernels' Messages when already built.
     """
     clipped = probs.clamp(UNARY_CLIP, 1.0)
     q = clipped / (clipped @ torch.ones(clipped.shape[1], 1, dtype=clipped.dtype, device=clipped.device))
     if not kernels or not iterations:
         return q
+    messages = messages or Messages(kernels)
+    if clipped.device.type == "cpu":  # softmax(log p + m) as p * exp(m), normalised (see product_normalise)
+        for _ in range(iterations):
+            q = safe_exp(messages(q))
+            weighted_normalise_rows(clipped.numpy(), q.numpy())
+        return q
     log_probs = clipped.log_()
-    messages = Messages(kernels)
     for _ in range(iterations):
         q = normalise_exp(messages(q).add_(log_probs))
     return q
@@ -163,7 +175,8 @@ class FastDenseCRF(CRFParameters):
             features = bilateral_features(rgb.to(self.device), self.bilateral_sxy, self.bilateral_srgb)
             bilateral = subset_kernel(features, coarse_points(H, W, f, self.device), row=W)
             kernels.append((bilateral.kernel, self.bilateral_compat))
-        q = mean_field(coarse, kernels, self.iterations - 1)  # (n,C)
-        final = FinalMessages(bilateral, self.bilateral_compat, (H, W), f,
+        messages = Messages(kernels)
+        q = mean_field(coarse, kernels, self.iterations - 1, messages)  # (n,C)
+        final = FinalMessages(messages, (H, W), f, bilateral, self.bilateral_compat,
                               kernels[0][0] if self.gaussian_compat > 0 else None, self.gaussian_compat)
         return product_normalise(probs.reshape(C, -1), final(q)).reshape(C, H, W)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor
@@ -59,7 +60,7 @@ def dense_kernel(features: Tensor, row: int = 0) -> DenseKernel:
 class Messages:
     """sum_k w_k K~_k q for several kernels at once: their lattices side by side in one table, so that each
     iteration is one splat, one blur gather per lattice axis (identity for lattices with fewer axes) and one
-    slice, whatever the number of kernels."""
+    slice, whatever the number of kernels. The table's rows: each kernel's lattice points, its row 0 first."""
 
     def __init__(self, kernels: list[tuple[DenseKernel, float]]):
         lattices = [kernel.lattice for kernel, _ in kernels]
@@ -69,46 +70,60 @@ class Messages:
         entries = [0]
         for lat in lattices:
             entries.append(entries[-1] + lat.splat_points.numel())
+        self.kernels = [kernel for kernel, _ in kernels]
+        self.rows = rows[:-1]  # each kernel's first row in the joint table
         self.splat_index = torch.cat([lat.splat_points for lat in lattices])
         self.splat_bags = torch.cat([lat.splat_bags + e for lat, e in zip(lattices, entries)])
         self.splat_weights = torch.cat([kernel.splat_weights for kernel, _ in kernels])
-        self.blur = []  # per axis: (index, weights) over the joint table in bags of 3
+        self.blur = []  # per axis: (index, weights, bag starts) over the joint table
+        dev = self.splat_index.device
         for axis in range(max(lat.dim for lat in lattices) + 1):
-            index, weights = [], []
+            index, weights, starts = [], [], []
+            entries = 0
             for lat, r in zip(lattices, rows):
-                if axis <= lat.dim:
+                points = lat.num_points + 1
+                if axis <= lat.dim:  # bags of 3: the point and its two neighbours along the axis
                     index.append(lat.blur_index[axis] + r)
                     weights.append(lat.blur_weights)
-                else:  # this lattice has no such axis: keep its values
-                    index.append(torch.arange(r, r + lat.num_points + 1, dtype=torch.int32,
-                                              device=lat.blur_index.device).repeat_interleave(3))
-                    weights.append(torch.tensor([1.0, 0.0, 0.0], device=lat.blur_weights.device)
-                                   .repeat(lat.num_points + 1))
-            self.blur.append((torch.cat(index), torch.cat(weights)))
-        self.blur_bags = torch.arange(0, 3 * rows[-1] + 1, 3, dtype=torch.int32, device=self.splat_index.device)
+                    starts.append(torch.arange(entries, entries + 3 * points, 3, dtype=torch.int32, device=dev))
+                    entries += 3 * points
+                else:  # this lattice has no such axis: bags of 1 that keep its values
+                    index.append(torch.arange(r, r + points, dtype=torch.int32, device=dev))
+                    weights.append(torch.ones(points, device=dev))
+                    starts.append(torch.arange(entries, entries + points, dtype=torch.int32, device=dev))
+                    entries += points
+            starts.append(torch.tensor([entries], dtype=torch.int32, device=dev))
+            self.blur.append((torch.cat(index), torch.cat(weights), torch.cat(starts)))
         offsets = torch.cat([kernel.lattice.offsets + r for (kernel, _), r in zip(kernels, rows)], 1)
         self.index = offsets.reshape(-1)  # flat, with explicit bag starts: faster than a 2-D input
         self.bags = torch.arange(0, offsets.numel() + 1, offsets.shape[1], dtype=offsets.dtype, device=offsets.device)
         self.weights = torch.cat([kernel.slice_weights(weight) for kernel, weight in kernels], 1).reshape(-1)
 
-    def __call__(self, q: Tensor) -> Tensor:
+    def blurred(self, q: Tensor) -> Tensor:
+        """The joint table (rows, C) of every kernel's splat of norm * q (N,C), blurred."""
         table = F.embedding_bag(self.splat_index, q, self.splat_bags, mode="sum", per_sample_weights=self.splat_weights)
-        for index, weights in self.blur:
-            table = F.embedding_bag(index, table, self.blur_bags, mode="sum", per_sample_weights=weights,
+        for index, weights, starts in self.blur:
+            table = F.embedding_bag(index, table, starts, mode="sum", per_sample_weights=weights,
                                     include_last_offset=True)
-        return F.embedding_bag(self.index, table, self.bags, mode="sum", per_sample_weights=self.weights,
+        return table
+
+    def __call__(self, q: Tensor) -> Tensor:
+        return F.embedding_bag(self.index, self.blurred(q), self.bags, mode="sum", per_sample_weights=self.weights,
                                include_last_offset=True)
 
 
 @dataclass(frozen=True)
 class SubsetKernel:
     """The normalised kernel of a subset of the points (their lattice values splatted from the subset alone),
-    with the lattice and normalisation of all points, to slice the subset's messages at every point."""
+    in the lattice of all points, so that the subset's messages can be sliced at every point."""
 
     kernel: DenseKernel  # over the subset
     lattice: Lattice  # over all points
-    norm: Tensor  # (N,) 1 / sqrt(K 1) at every point, K 1 sliced from the subset's splat of ones
+    ones: Tensor  # (M+1,) the blurred splat of the subset's ones: K 1 at a point is alpha * its slice
 
+    def norm(self) -> Tensor:
+        """(N,) 1 / sqrt(K 1 + 1e-20) at every point."""
+        return (slice_(self.lattice, self.ones[:, None])[:, 0] + 1e-20).rsqrt()
 
 
 def subset_kernel(features: Tensor, points: Tensor, row: int = 0) -> SubsetKernel:
@@ -116,45 +131,83 @@ def subset_kernel(features: Tensor, points: Tensor, row: int = 0) -> SubsetKerne
     lattice = build_lattice(features, row)
     sub = restrict(lattice, points)
     ones = torch.bincount(sub.offsets.reshape(-1), sub.weights.reshape(-1), minlength=lattice.num_points + 1)
-    norm = (slice_(lattice, blur(lattice, ones.to(torch.float32)[:, None]))[:, 0] + 1e-20).rsqrt()
-    sub_norm = norm.index_select(0, points)
-    return SubsetKernel(DenseKernel(sub, sub_norm, splat_weights(sub, sub_norm)), lattice, norm)
+    ones = blur(lattice, ones.to(torch.float32)[:, None])[:, 0]
+    sub_norm = (slice_(sub, ones[:, None])[:, 0] + 1e-20).rsqrt()
+    return SubsetKernel(DenseKernel(sub, sub_norm, splat_weights(sub, sub_norm)), lattice, ones)
 
 
 class FinalMessages:
     """The last mean-field step's messages at every pixel from a coarse q (n,C) on every f-th pixel of every f-th
-    row: the bilateral kernel sliced at each pixel's own position and colour, plus the spatial message of the
-    coarse pixel whose block holds it, in one gather over both tables."""
+    row, through the coarse iterations' Messages table: the bilateral kernel sliced at each pixel's own position
+    and colour, plus the spatial kernel sliced at the coarse pixel whose f x f block holds the pixel.
 
-    def __init__(self, bilateral: SubsetKernel | None, bilateral_weight: float, size: tuple[int, int], step: int,
-                 spatial: DenseKernel | None, spatial_weight: float):
-        H, W = size
-        self.bilateral, self.spatial, self.spatial_weight = bilateral, spatial, spatial_weight
-        parts, weights = [], []
-        rows = 0
-        if bilateral is not None:
-            lat = bilateral.lattice
-            parts.append(lat.offsets)
-            weights.append(lat.weights * (bilateral.norm * (lat.alpha * bilateral_weight))[:, None])
-            rows = lat.num_points + 1
-        if spatial is not None:
-            ys = torch.arange(H, device=spatial.norm.device) // step
-            xs = torch.arange(W, device=spatial.norm.device) // step
-            block = (ys[:, None] * (-(-W // step)) + xs[None]).reshape(-1, 1) + rows
-            parts.append(block.to(torch.int32))
-            weights.append(torch.ones(H * W, 1, device=spatial.norm.device))
-        index = torch.cat(parts, 1)
+    The gather plan, per pixel its bilateral entries then its spatial ones, is built by one compiled loop on the
+    CPU (lattice_kernels.final_plan) and by tensor operations elsewhere (plan_tensors).
+    """
+
+    def __init__(self, messages: Messages, size: tuple[int, int], step: int, bilateral: SubsetKernel | None = None,
+                 bilateral_weight: float = 0.0, spatial: DenseKernel | None = None, spatial_weight: float = 0.0):
+        self.messages = messages
+        rows = dict(zip([id(k) for k in messages.kernels], messages.rows))
+        b = (bilateral, bilateral_weight, rows[id(bilateral.kernel)] if bilateral is not None else 0)
+        sp = (spatial, spatial_weight, rows[id(spatial)] if spatial is not None else 0)
+        dev = messages.splat_index.device
+        if dev.type == "cpu":
+            index, weights = plan_compiled(size, step, b, sp)
+        else:
+            index, weights = plan_tensors(size, step, b, sp)
         self.index = index.reshape(-1)
-        self.weights = torch.cat(weights, 1).reshape(-1)
-        self.bags = torch.arange(0, index.numel() + 1, index.shape[1], dtype=index.dtype, device=index.device)
+        self.weights = weights.reshape(-1)
+        self.bags = torch.arange(0, index.numel() + 1, index.shape[1], dtype=index.dtype, device=dev)
 
     def __call__(self, q: Tensor) -> Tensor:
         """q (n,C) on the coarse pixels -> messages (N,C) at every pixel."""
-        tables = []
-        if self.bilateral is not None:
-            tables.append(self.bilateral.kernel.lattice_values(q))
-        if self.spatial is not None:
-            tables.append(self.spatial.apply(q, self.spatial_weight))
-        table = tables[0] if len(tables) == 1 else torch.cat(tables)
-        return F.embedding_bag(self.index, table, self.bags, mode="sum", per_sample_weights=self.weights,
-                               include_last_offset=True)
+        return F.embedding_bag(self.index, self.messages.blurred(q), self.bags, mode="sum",
+                               per_sample_weights=self.weights, include_last_offset=True)
+
+
+def _blocks(size: tuple[int, int], step: int, device) -> Tensor:
+    """(H*W,) int64: the coarse pixel (on every step-th row and column) of each pixel's step x step block."""
+    H, W = size
+    ys = torch.arange(H, device=device) // step
+    xs = torch.arange(W, device=device) // step
+    return (ys[:, None] * (-(-W // step)) + xs[None]).reshape(-1)
+
+
+def plan_tensors(size, step, bilateral, spatial) -> tuple[Tensor, Tensor]:
+    """FinalMessages' gather plan, index (N,k) int32 into the Messages table and weights (N,k), as tensor ops.
+    bilateral and spatial: (kernel or None, Potts weight, first row in the table)."""
+    parts, weights = [], []
+    kernel, weight, row = bilateral
+    if kernel is not None:
+        lat = kernel.lattice
+        parts.append(lat.offsets + row)
+        weights.append(lat.weights * (kernel.norm() * (lat.alpha * weight))[:, None])
+    kernel, weight, row = spatial
+    if kernel is not None:
+        block = _blocks(size, step, kernel.norm.device)
+        parts.append((kernel.lattice.offsets + row).index_select(0, block))
+        weights.append(kernel.slice_weights(weight).index_select(0, block))
+    return torch.cat(parts, 1).to(torch.int32), torch.cat(weights, 1)
+
+
+def plan_compiled(size, step, bilateral, spatial) -> tuple[Tensor, Tensor]:
+    """plan_tensors in one compiled pass (CPU)."""
+    from semmap.refine.lattice_kernels import final_plan
+
+    H, W = size
+    kernel, weight, b_row = bilateral
+    if kernel is not None:
+        lat = kernel.lattice
+        b_off, b_w, b_ones, b_alpha = lat.offsets.numpy(), lat.weights.numpy(), kernel.ones.numpy(), lat.alpha
+    else:
+        b_off, b_w, b_ones, b_alpha, weight = (np.zeros((H * W, 0), np.int32), np.zeros((H * W, 0), np.float32),
+                                               np.zeros(1, np.float32), 1.0, 0.0)
+    s_kernel, s_weight, s_row = spatial
+    if s_kernel is not None:
+        s_off, s_w = s_kernel.lattice.offsets.numpy(), s_kernel.slice_weights(s_weight).numpy()
+    else:
+        s_off, s_w = np.zeros((1, 0), np.int32), np.zeros((1, 0), np.float32)
+    index, weights = final_plan(H, W, step, b_off, b_w, b_ones, np.float32(b_alpha), np.float32(weight), b_row,
+                                np.ascontiguousarray(s_off), np.ascontiguousarray(s_w), s_row)
+    return torch.from_numpy(index), torch.from_numpy(weights)

@@ -195,8 +195,8 @@ def group_points(flat: Tensor, num_points: int) -> tuple[Tensor, Tensor]:
 
 def _build_lattice_compiled(features: Tensor, row: int) -> Lattice:
     N, d = features.shape
-    rem0, rank, bary = lattice_kernels.simplices(np.ascontiguousarray(features.numpy(), dtype=np.float32))
-    lo, strides = _code_radix(*(torch.from_numpy(b) for b in lattice_kernels.corner_bounds(rem0, d)), d)
+    rem0, rank, bary, lo, hi = lattice_kernels.simplices(np.ascontiguousarray(features.numpy(), dtype=np.float32))
+    lo, strides = _code_radix(torch.from_numpy(lo), torch.from_numpy(hi), d)
     capacity = 1 << 16
     while True:
         offsets, codes, keys, values = lattice_kernels.vertices(rem0, rank, lo.numpy(), np.array(strides), capacity,

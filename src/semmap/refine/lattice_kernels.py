@@ -1,4 +1,5 @@
-"""The permutohedral lattice build of lattice.build_lattice as compiled loops (Numba), for the CPU.
+"""The dense CRF's compiled loops (Numba) for the CPU: the permutohedral lattice build of lattice.build_lattice,
+and the products and normalisations of the mean-field steps.
 
 Same lattice: the same enclosing simplices, barycentric weights and blur neighbours, found with one hash table
 of the int64 vertex codes instead of sorts over all N * (d+1) vertices. Lattice points are numbered in order of
@@ -25,7 +26,8 @@ _CHUNK = 4096  # points per parallel task
 @njit(cache=True, nogil=True, parallel=True)
 def simplices(features: np.ndarray):
     """features (N,d) float32 -> rem0 (N,d+1) int64 (the 0-coloured vertex), rank (N,d+1) int64, bary (N,d+1)
-    float32: lattice.simplices' arithmetic, one point at a time (chunks of points in parallel)."""
+    float32: lattice.simplices' arithmetic, one point at a time (chunks of points in parallel); and the smallest
+    and largest of rem0's first d coordinates, lo (d,) and hi (d,) int64."""
     N, d = features.shape
     d1 = d + 1
     scale = np.empty(d, np.float32)
@@ -34,9 +36,26 @@ def simplices(features: np.ndarray):
     rem0 = np.empty((N, d1), np.int64)
     rank = np.empty((N, d1), np.int64)
     bary = np.empty((N, d1), np.float32)
-    for chunk in prange((N + _CHUNK - 1) // _CHUNK):
-        _simplices_of(features, scale, rem0, rank, bary, chunk * _CHUNK, min(N, (chunk + 1) * _CHUNK))
-    return rem0, rank, bary
+    chunks = (N + _CHUNK - 1) // _CHUNK
+    chunk_lo = np.empty((chunks, d), np.int64)
+    chunk_hi = np.empty((chunks, d), np.int64)
+    for chunk in prange(chunks):
+        start, stop = chunk * _CHUNK, min(N, (chunk + 1) * _CHUNK)
+        _simplices_of(features, scale, rem0, rank, bary, start, stop)
+        for i in range(d):
+            lo = hi = rem0[start, i]
+            for n in range(start + 1, stop):
+                v = rem0[n, i]
+                lo = min(lo, v)
+                hi = max(hi, v)
+            chunk_lo[chunk, i] = lo
+            chunk_hi[chunk, i] = hi
+    lo = np.empty(d, np.int64)
+    hi = np.empty(d, np.int64)
+    for i in range(d):
+        lo[i] = chunk_lo[:, i].min()
+        hi[i] = chunk_hi[:, i].max()
+    return rem0, rank, bary, lo, hi
 
 
 @njit(cache=True, nogil=True)
@@ -48,7 +67,6 @@ def _simplices_of(features, scale, rem0, rank, bary, start, stop):
     elevated = np.empty(d1, np.float32)
     diff = np.empty(d1, np.float32)
     placed = np.empty(d1, np.float32)
-    counts = np.empty(d1, np.int64)
     for n in range(start, stop):
         # row j of the elevation: sum_{m>=j} c_m - j c_{j-1}, c_m = f_m scale_m
         tail = np.float32(0.0)
@@ -63,15 +81,19 @@ def _simplices_of(features, scale, rem0, rank, bary, start, stop):
             diff[j] = elevated[j] - np.float32(v * d1)
             vsum += np.int64(v)
         for j in range(d1):
-            counts[j] = 0
-        for a in range(d):  # branch-free: the comparisons are as good as random
-            for b in range(a + 1, d1):
-                c = np.int64(diff[a] < diff[b])
-                counts[a] += c
-                counts[b] += 1 - c
+            # rank_j = #{k > j: diff_k > diff_j} + #{k < j: diff_k >= diff_j}, counted in a register
+            dj = diff[j]
+            r = vsum
+            for k in range(j):
+                r += np.int64(diff[k] >= dj)
+            for k in range(j + 1, d1):
+                r += np.int64(diff[k] > dj)
+            rank[n, j] = r
         for j in range(d1):
-            r = counts[j] + vsum
-            wrap = (r // d1) * d1
+            r = rank[n, j]
+            wrap = 0  # floor(r / (d+1)) * (d+1), without a division in the common case 0 <= r <= d
+            if r < 0 or r > d:
+                wrap = (r // d1) * d1
             rank[n, j] = r - wrap
             rem0[n, j] -= wrap
             diff[j] += np.float32(wrap)
@@ -167,14 +189,14 @@ def vertices(rem0, rank, lo, strides, capacity, row):
     return offsets, codes[:M], table_keys, table_values
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, parallel=True)
 def blur_neighbours(codes, table_keys, table_values, steps):
     """(d+1, M+1, 3) int32: per axis, each point (1-based; row 0 the empty point) then its neighbours at code -
     step and code + step (0 = none)."""
     M = codes.shape[0]
     axes = steps.shape[0]
     out = np.zeros((axes, M + 1, 3), np.int32)
-    for axis in range(axes):
+    for axis in prange(axes):
         for m in range(M):
             out[axis, m + 1, 0] = m + 1
             out[axis, m + 1, 1] = _find(table_keys, table_values, codes[m] - steps[axis]) + 1
@@ -228,19 +250,52 @@ def weighted_normalise(probs, factors, clip):
     return out
 
 
-@njit(cache=True, nogil=True)
-def corner_bounds(rem0, d):
-    """(lo (d,), hi (d,)) int64: the smallest and largest of the first d coordinates of rem0 (N,d+1)."""
-    lo = rem0[0, :d].astype(np.int64)
-    hi = rem0[0, :d].astype(np.int64)
-    for n in range(rem0.shape[0]):
-        for i in range(d):
-            v = rem0[n, i]
-            if v < lo[i]:
-                lo[i] = v
-            elif v > hi[i]:
-                hi[i] = v
-    return lo, hi
+@njit(cache=True, nogil=True, parallel=True)
+def weighted_normalise_rows(probs, factors):
+    """factors (N,C) <- probs (N,C) * factors, each row divided by its sum, in place (rows in parallel)."""
+    N, C = probs.shape
+    for tile in prange((N + _TILE - 1) // _TILE):
+        for i in range(tile * _TILE, min(N, (tile + 1) * _TILE)):
+            total = np.float32(0.0)
+            for c in range(C):
+                v = probs[i, c] * factors[i, c]
+                factors[i, c] = v
+                total += v
+            inverse = np.float32(1.0) / total
+            for c in range(C):
+                factors[i, c] *= inverse
+    return factors
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def final_plan(height, width, step, b_off, b_w, b_ones, b_alpha, b_weight, b_row, s_off, s_w, s_row):
+    """kernels.plan_tensors' gather plan: index (N, kb+ks) int32, weights (N, kb+ks) float32 for N = height *
+    width pixels. Bilateral: b_off, b_w (N,kb) each pixel's vertices and barycentric weights, b_ones (M+1,) the
+    blurred splat of ones, so that 1 / sqrt(b_alpha * slice(b_ones) + 1e-20) is the pixel's norm; its entries
+    weigh b_w * norm * b_alpha * b_weight. Spatial: s_off, s_w (n,ks) the coarse pixels' vertices and slice
+    weights, taken for the coarse pixel of each pixel's block. Rows are offset by b_row and s_row."""
+    N = height * width
+    kb, ks = b_off.shape[1], s_off.shape[1]
+    coarse_width = (width + step - 1) // step
+    index = np.empty((N, kb + ks), np.int32)
+    weights = np.empty((N, kb + ks), np.float32)
+    for y in prange(height):
+        block_row = (y // step) * coarse_width
+        for x in range(width):
+            i = y * width + x
+            if kb:
+                total = np.float32(0.0)
+                for r in range(kb):
+                    total += b_w[i, r] * b_ones[b_off[i, r]]
+                scale = b_alpha * b_weight / np.sqrt(b_alpha * total + np.float32(1e-20))
+                for r in range(kb):
+                    index[i, r] = b_off[i, r] + b_row
+                    weights[i, r] = b_w[i, r] * scale
+            block = block_row + x // step
+            for r in range(ks):
+                index[i, kb + r] = s_off[block, r] + s_row
+                weights[i, kb + r] = s_w[block, r]
+    return index, weights
 
 
 @contextmanager
