@@ -144,28 +144,21 @@ def _same_simplex(rem0, rank, a, b) -> bool:
 
 
 @njit(cache=True, nogil=True)
-def vertices(rem0, rank, lo, strides, capacity, row):
-    """The lattice points of the simplices: offsets (N,d+1) int32 (1-based point of each vertex), codes (M,) int64
-    of the points in order of first appearance, or an empty offsets array when more than capacity/2 points
-    appear (the caller retries with a larger table). lo (d,), strides (d,) int64: the code's mixed radix. row:
-    the points' image width when they are pixels in row-major order (0 if not): a point whose simplex is its left
-    or upper neighbour's takes its vertices from there."""
-    N, d1 = rem0.shape
+def _vertices_of(rem0, rank, lo, strides, row, start, stop, offsets, table_keys, table_values, codes) -> int:
+    """The vertices of points start..stop-1 into offsets (1-based, numbered in this part's own table, in order of
+    first appearance); returns the number of lattice points found, or -1 when codes (capacity/2) is full."""
+    d1 = rem0.shape[1]
     d = d1 - 1
-    table_keys = np.full(capacity, _EMPTY, np.int64)
-    table_values = np.empty(capacity, np.int64)
-    codes = np.empty(capacity // 2, np.int64)
-    offsets = np.empty((N, d1), np.int32)
     by_rank = np.empty(d1, np.int64)
     total = np.int64(0)
     for i in range(d):
         total += strides[i]
     M = 0
-    for n in range(N):
+    for n in range(start, stop):
         source = -1
-        if n > 0 and _same_simplex(rem0, rank, n, n - 1):
+        if n > start and _same_simplex(rem0, rank, n, n - 1):
             source = n - 1
-        elif row > 0 and n >= row and _same_simplex(rem0, rank, n, n - row):
+        elif row > 0 and n - row >= start and _same_simplex(rem0, rank, n, n - row):
             source = n - row
         if source >= 0:
             for r in range(d1):
@@ -182,11 +175,59 @@ def vertices(rem0, rank, lo, strides, capacity, row):
             index = _insert(table_keys, table_values, code, M)
             if index == M:
                 if M == codes.shape[0]:
-                    return np.empty((0, d1), np.int32), codes[:0], table_keys, table_values
+                    return -1
                 codes[M] = code
                 M += 1
             offsets[n, r] = index + 1
-    return offsets, codes[:M], table_keys, table_values
+    return M
+
+
+_PARTS = 2  # vertices: parts of the points hashed in parallel, then merged
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def vertices(rem0, rank, lo, strides, capacity, row):
+    """The lattice points of the simplices: offsets (N,d+1) int32 (1-based point of each vertex), codes (M,) int64
+    of the points, and the hash table (keys, values) of the codes; an empty offsets array when more than
+    capacity/2 points appear (the caller retries with a larger table). lo (d,), strides (d,) int64: the code's
+    mixed radix. row: the points' image width when they are pixels in row-major order (0 if not): a point whose
+    simplex is its left or upper neighbour's takes its vertices from there.
+
+    The points are hashed in _PARTS parts in parallel (whole rows each), each into its own table; the later
+    parts' points are then added to the first part's table and their offsets renumbered.
+    """
+    N, d1 = rem0.shape
+    parts = _PARTS if N >= 4 * _CHUNK else 1
+    unit = row if row > 0 else 1
+    bounds = np.empty(parts + 1, np.int64)
+    for p in range(parts + 1):
+        bounds[p] = min(N, ((N * p // parts) // unit) * unit) if p < parts else N
+    offsets = np.empty((N, d1), np.int32)
+    keys = np.full((parts, capacity), _EMPTY, np.int64)
+    values = np.empty((parts, capacity), np.int64)
+    codes = np.empty((parts, capacity // 2), np.int64)
+    found = np.empty(parts, np.int64)
+    for p in prange(parts):
+        found[p] = _vertices_of(rem0, rank, lo, strides, row, bounds[p], bounds[p + 1], offsets, keys[p], values[p],
+                                codes[p])
+    if found.min() < 0:
+        return np.empty((0, d1), np.int32), codes[0, :0], keys[0], values[0]
+    M = found[0]
+    for p in range(1, parts):
+        renumber = np.empty(found[p] + 1, np.int32)
+        renumber[0] = 0
+        for m in range(found[p]):
+            index = _insert(keys[0], values[0], codes[p, m], M)
+            if index == M:
+                if M == codes.shape[1]:
+                    return np.empty((0, d1), np.int32), codes[0, :0], keys[0], values[0]
+                codes[0, M] = codes[p, m]
+                M += 1
+            renumber[m + 1] = index + 1
+        for n in prange(bounds[p], bounds[p + 1]):
+            for r in range(d1):
+                offsets[n, r] = renumber[offsets[n, r]]
+    return offsets, codes[0, :M], keys[0], values[0]
 
 
 @njit(cache=True, nogil=True, parallel=True)
