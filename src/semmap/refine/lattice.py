@@ -195,11 +195,12 @@ def group_points(flat: Tensor, num_points: int) -> tuple[Tensor, Tensor]:
 
 def _build_lattice_compiled(features: Tensor, row: int) -> Lattice:
     N, d = features.shape
-    rem0, rank, bary, lo, hi = lattice_kernels.simplices(np.ascontiguousarray(features.numpy(), dtype=np.float32))
+    rem0, rank, bary, lo, hi = lattice_kernels.simplices(np.ascontiguousarray(features.numpy(), dtype=np.float32),
+                                                             lattice_kernels.elevation_scale(d))
     lo, strides = _code_radix(torch.from_numpy(lo), torch.from_numpy(hi), d)
     capacity = 1 << 16
     while True:
-        offsets, codes, keys, values = lattice_kernels.vertices(rem0, rank, lo.numpy(), np.array(strides), capacity,
+        offsets, codes, keys, values = lattice_kernels.vertices(rem0, rank, lo.numpy(), tuple(strides), capacity,
                                                                  row)
         if offsets.shape[0] == N:
             break

@@ -23,16 +23,20 @@ _EMPTY = np.int64(-1)
 _CHUNK = 4096  # points per parallel task
 
 
+def elevation_scale(d: int) -> tuple:
+    """The d float32 factors c_m / f_m of the elevation, as a tuple: its length makes d a compile-time constant
+    of the loops below (numba compiles one version per d, with its small loops unrolled)."""
+    return tuple(np.float32(math.sqrt(2.0 / 3.0) * (d + 1) / math.sqrt((m + 1) * (m + 2))) for m in range(d))
+
+
 @njit(cache=True, nogil=True, parallel=True)
-def simplices(features: np.ndarray):
-    """features (N,d) float32 -> rem0 (N,d+1) int64 (the 0-coloured vertex), rank (N,d+1) int64, bary (N,d+1)
-    float32: lattice.simplices' arithmetic, one point at a time (chunks of points in parallel); and the smallest
-    and largest of rem0's first d coordinates, lo (d,) and hi (d,) int64."""
-    N, d = features.shape
+def simplices(features: np.ndarray, scale: tuple):
+    """features (N,d) float32 and elevation_scale(d) -> rem0 (N,d+1) int64 (the 0-coloured vertex), rank (N,d+1)
+    int64, bary (N,d+1) float32: lattice.simplices' arithmetic, one point at a time (chunks of points in
+    parallel); and the smallest and largest of rem0's first d coordinates, lo (d,) and hi (d,) int64."""
+    N = features.shape[0]
+    d = len(scale)
     d1 = d + 1
-    scale = np.empty(d, np.float32)
-    for m in range(d):
-        scale[m] = math.sqrt(2.0 / 3.0) * d1 / math.sqrt((m + 1) * (m + 2))
     rem0 = np.empty((N, d1), np.int64)
     rank = np.empty((N, d1), np.int64)
     bary = np.empty((N, d1), np.float32)
@@ -61,7 +65,7 @@ def simplices(features: np.ndarray):
 @njit(cache=True, nogil=True)
 def _simplices_of(features, scale, rem0, rank, bary, start, stop):
     """simplices of points start..stop-1, written into rem0, rank and bary."""
-    d = features.shape[1]
+    d = len(scale)
     d1 = d + 1
     down = np.float32(1.0 / d1)
     elevated = np.empty(d1, np.float32)
@@ -84,10 +88,11 @@ def _simplices_of(features, scale, rem0, rank, bary, start, stop):
             # rank_j = #{k > j: diff_k > diff_j} + #{k < j: diff_k >= diff_j}, counted in a register
             dj = diff[j]
             r = vsum
-            for k in range(j):
-                r += np.int64(diff[k] >= dj)
-            for k in range(j + 1, d1):
-                r += np.int64(diff[k] > dj)
+            for k in range(d1):
+                if k < j:
+                    r += np.int64(diff[k] >= dj)
+                elif k > j:
+                    r += np.int64(diff[k] > dj)
             rank[n, j] = r
         for j in range(d1):
             r = rank[n, j]
@@ -136,8 +141,8 @@ def _find(table_keys, table_values, key) -> int:
 
 
 @njit(cache=True, nogil=True)
-def _same_simplex(rem0, rank, a, b) -> bool:
-    for j in range(rem0.shape[1]):
+def _same_simplex(rem0, rank, a, b, d1) -> bool:
+    for j in range(d1):
         if rem0[a, j] != rem0[b, j] or rank[a, j] != rank[b, j]:
             return False
     return True
@@ -147,8 +152,8 @@ def _same_simplex(rem0, rank, a, b) -> bool:
 def _vertices_of(rem0, rank, lo, strides, row, start, stop, offsets, table_keys, table_values, codes) -> int:
     """The vertices of points start..stop-1 into offsets (1-based, numbered in this part's own table, in order of
     first appearance); returns the number of lattice points found, or -1 when codes (capacity/2) is full."""
-    d1 = rem0.shape[1]
-    d = d1 - 1
+    d = len(strides)
+    d1 = d + 1
     by_rank = np.empty(d1, np.int64)
     total = np.int64(0)
     for i in range(d):
@@ -156,9 +161,9 @@ def _vertices_of(rem0, rank, lo, strides, row, start, stop, offsets, table_keys,
     M = 0
     for n in range(start, stop):
         source = -1
-        if n > start and _same_simplex(rem0, rank, n, n - 1):
+        if n > start and _same_simplex(rem0, rank, n, n - 1, d1):
             source = n - 1
-        elif row > 0 and n - row >= start and _same_simplex(rem0, rank, n, n - row):
+        elif row > 0 and n - row >= start and _same_simplex(rem0, rank, n, n - row, d1):
             source = n - row
         if source >= 0:
             for r in range(d1):
@@ -189,8 +194,8 @@ _PARTS = 2  # vertices: parts of the points hashed in parallel, then merged
 def vertices(rem0, rank, lo, strides, capacity, row):
     """The lattice points of the simplices: offsets (N,d+1) int32 (1-based point of each vertex), codes (M,) int64
     of the points, and the hash table (keys, values) of the codes; an empty offsets array when more than
-    capacity/2 points appear (the caller retries with a larger table). lo (d,), strides (d,) int64: the code's
-    mixed radix. row: the points' image width when they are pixels in row-major order (0 if not): a point whose
+    capacity/2 points appear (the caller retries with a larger table). lo (d,) int64 and strides (a tuple of d
+    ints, so that d is a compile-time constant): the code's mixed radix. row: the points' image width when they are pixels in row-major order (0 if not): a point whose
     simplex is its left or upper neighbour's takes its vertices from there.
 
     The points are hashed in _PARTS parts in parallel (whole rows each), each into its own table; the later
