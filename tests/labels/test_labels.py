@@ -211,3 +211,18 @@ def test_non_finite_logits_are_blamed_on_the_checkpoint_not_the_frame(tmp_path):
         list(segment(load_segmenter(path)[0], [frame], max_depth=8.0))
     with pytest.raises(DataError, match=r"^the segmenter: the network gives NaN/inf logits"):
         segment_frame(net.eval(), frame, max_depth=8.0)  # a net not loaded from a file
+
+
+def test_predicted_labels_equal_argmax_over_classes_1_to_c_for_any_class_axis():
+    from semmap.utils.probabilities import predicted_labels
+
+    g = torch.Generator().manual_seed(3)
+    probs = torch.softmax(torch.randn(2, 21, 30, 40, generator=g), 1)
+    probs[0, :, 0, 0] = 0.0
+    probs[0, 4, 0, 0] = probs[0, 9, 0, 0] = 0.5  # a tie goes to the lower class, as argmax's
+    probs[1, 0, 5, 5] = 1.0  # unlabelled never wins
+    for dim, moved in ((1, probs), (-3, probs), (-1, probs.permute(0, 2, 3, 1))):
+        out = predicted_labels(moved, dim=dim)
+        assert torch.equal(out, moved.narrow(dim, 1, 20).argmax(dim=dim) + 1)
+    assert int(predicted_labels(probs, dim=1)[0, 0, 0]) == 4
+    assert int(predicted_labels(probs, dim=1)[1, 5, 5]) != 0

@@ -323,3 +323,25 @@ def test_kernel_widths_too_small_for_the_lattice_are_a_config_error():
     rgb = torch.randint(0, 256, (240, 320, 3), dtype=torch.uint8, generator=torch.Generator().manual_seed(0))
     with pytest.raises(ConfigError, match="too small"):
         FastDenseCRF(iterations=1, bilateral_sxy=0.05, bilateral_srgb=0.05)(probs, rgb)
+
+
+def test_last_step_gather_plan_is_the_same_compiled_and_as_tensor_operations(seven_scenes):
+    """The CPU builds the downsampled path's last gather in a compiled loop; other devices use tensor operations
+    (plan_tensors): both plans must be the same."""
+    from semmap.refine.fast import coarse_points
+    from semmap.refine.kernels import (Messages, bilateral_features, dense_kernel, plan_compiled, plan_tensors,
+                                       spatial_features, subset_kernel)
+
+    rgb = rgb_uint8(seven_scenes[3])[:101, :153].contiguous()  # sizes that are not multiples of the step
+    H, W = rgb.shape[:2]
+    for step in (2, 3):
+        h, w = -(-H // step), -(-W // step)
+        bilateral = subset_kernel(bilateral_features(rgb, 80.0, 13.0), coarse_points(H, W, step), row=W)
+        spatial = dense_kernel(spatial_features(h, w, 3.0 / step))
+        messages = Messages([(spatial, 3.0), (bilateral.kernel, 10.0)])
+        for b, s in (((bilateral, 10.0, messages.rows[1]), (spatial, 3.0, 0)),
+                     ((None, 0.0, 0), (spatial, 3.0, 0)), ((bilateral, 10.0, messages.rows[1]), (None, 0.0, 0))):
+            index_c, weights_c = plan_compiled((H, W), step, b, s)
+            index_t, weights_t = plan_tensors((H, W), step, b, s)
+            assert torch.equal(index_c, index_t)
+            torch.testing.assert_close(weights_c, weights_t, rtol=1e-5, atol=1e-7)

@@ -1,12 +1,13 @@
 """task=crf_compare: the fast CRF backend against pydensecrf on the same frames, at the same parameters.
 
 report.json: `agreement` (per I: fraction of pixels whose refined label is the same in both backends), `ms`
-(per backend and I: mean milliseconds per frame), `acc_gain` (per backend and I: overall pixel accuracy minus
+(per backend and I: mean milliseconds of the backend's call per frame; `ms_median` the median), `acc_gain` (per backend and I: overall pixel accuracy minus
 that at I = 0; null without labels), plus the accuracies themselves. Also report.md and compare.png.
 """
 
 from __future__ import annotations
 
+import statistics
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -26,8 +27,9 @@ from semmap.evaluation.report import markdown_table, num, pct  # noqa: E402
 from semmap.evaluation.segmentation import confusion_matrix, metrics_from_confusion  # noqa: E402
 from semmap.models.checkpoint import load_segmenter  # noqa: E402
 from semmap.refine.checks import check_iterations  # noqa: E402
-from semmap.tasks.crf_search import (SegmentedFrame, crf_params, refine_frame, segment_frames,  # noqa: E402
-                                     select_frames)
+from semmap.refine import labels  # noqa: E402
+from semmap.tasks.crf_search import (SegmentedFrame, crf_params, frame_probs, refine_frame,  # noqa: E402
+                                     refined_probs, segment_frames, select_frames)
 from semmap.tasks.splits import split_dataset  # noqa: E402
 from semmap.utils.io import write_json_atomic, write_text_atomic  # noqa: E402
 
@@ -60,9 +62,11 @@ def compare(refiners: dict[str, dict[int, object]], frames: list[SegmentedFrame]
         for I in iterations:
             out = {}
             for b, by_i in refiners.items():
-                began = time.perf_counter()
-                out[b] = refine_frame(by_i[I], frame)
+                probs = frame_probs(frame)
+                began = time.perf_counter()  # the backend's call alone
+                refined = refined_probs(by_i[I], frame, probs)
                 ms[b][I].append(1000 * (time.perf_counter() - began))
+                out[b] = labels(refined)
                 if frame.label is not None:
                     cms[b][I] += confusion_matrix(out[b], frame.label, C)
             first, *rest = out.values()
@@ -75,6 +79,7 @@ def compare(refiners: dict[str, dict[int, object]], frames: list[SegmentedFrame]
         "iterations": iterations,
         "agreement": {key(I): same[I] / pixels for I in iterations},
         "ms": {b: {key(I): sum(v) / len(v) for I, v in ms[b].items()} for b in refiners},
+        "ms_median": {b: {key(I): statistics.median(v) for I, v in ms[b].items()} for b in refiners},
         "acc_gain": {b: {key(I): (metrics[b][I]["overall_acc"] - metrics[b][base]["overall_acc"]) if labelled
                          else None for I in iterations} for b in refiners},
         "mean_class_acc_gain": {b: {key(I): (metrics[b][I]["mean_class_acc"] - metrics[b][base]["mean_class_acc"])

@@ -83,14 +83,23 @@ def segment_frames(net, dataset: RGBDDataset, indices: list[int], max_depth: flo
     return out
 
 
-def refine_frame(refine: Refine, frame: SegmentedFrame) -> Tensor:
-    """Refined labels (H,W) of one frame; a refinement error names the frame."""
+def frame_probs(frame: SegmentedFrame) -> Tensor:
+    """The frame's stored probabilities (C,H,W) as float32, renormalised (undoing float16 rounding of the sums)."""
     probs = frame.probs.float()
-    probs /= probs.sum(0, keepdim=True)  # undo float16 rounding of the sums
+    return probs.div_(probs.sum(0, keepdim=True))
+
+
+def refined_probs(refine: Refine, frame: SegmentedFrame, probs: Tensor) -> Tensor:
+    """refine(probs, frame.rgb); a refinement error names the frame."""
     try:
-        return labels(refine(probs, frame.rgb))
+        return refine(probs, frame.rgb)
     except SemmapError as error:
         raise SemmapError(f"{frame.name}: {error}") from None
+
+
+def refine_frame(refine: Refine, frame: SegmentedFrame) -> Tensor:
+    """Refined labels (H,W) of one frame; a refinement error names the frame."""
+    return labels(refined_probs(refine, frame, frame_probs(frame)))
 
 
 def score(refine: Refine, frames: list[SegmentedFrame]) -> dict:

@@ -36,8 +36,22 @@ def one_hot(labels: Tensor, num_classes: int) -> Tensor:
 
 
 def predicted_labels(probs: Tensor, dim: int = -1) -> Tensor:
-    """Arg-max class over classes 1..C-1 (0 = unlabelled is never predicted). probs (...,C) -> (...) int64."""
-    return probs.narrow(dim, 1, probs.shape[dim] - 1).argmax(dim=dim) + 1
+    """Arg-max class over classes 1..C-1 (0 = unlabelled is never predicted; ties go to the lower class).
+    probs (...,C) -> (...) int64; for a class axis other than the last, e.g. (C,H,W), a running maximum over the
+    class planes, which is several times faster than argmax across a strided axis (NaN, which every producer of
+    probabilities here refuses, then never wins, where argmax would pick it)."""
+    dim = dim % probs.ndim
+    C = probs.shape[dim]
+    if dim == probs.ndim - 1 or C <= 2:
+        return probs.narrow(dim, 1, C - 1).argmax(dim=dim) + 1
+    planes = probs.unbind(dim)
+    best = planes[1].clone()
+    out = torch.ones(best.shape, dtype=torch.int64, device=probs.device)
+    for c in range(2, C):
+        better = planes[c] > best
+        torch.maximum(best, planes[c], out=best)
+        out.masked_fill_(better, c)
+    return out
 
 
 def kl_divergence(p: Tensor, q: Tensor, floor: float = 1e-6) -> Tensor:
