@@ -198,8 +198,22 @@ def test_last_step_product_is_the_softmax_of_log_probs_plus_messages(largest):
     probs = torch.softmax(torch.randn(21, 1000, generator=g) * 4, 0)
     messages = torch.rand(1000, 21, generator=g) * largest
     expected = torch.softmax(probs.clamp(1e-5, 1).log() + messages.t(), 0)
-    out = product_normalise(probs.contiguous(), messages.clone())
-    torch.testing.assert_close(out, expected, atol=1e-6, rtol=1e-4)
+    for compiled in (True, False):  # the CPU's loop, and the tensor operations other devices run
+        out = product_normalise(probs.contiguous(), messages.clone(), compiled=compiled)
+        torch.testing.assert_close(out, expected, atol=1e-6, rtol=1e-4)
+
+
+def test_mean_field_updates_are_the_same_compiled_and_as_tensor_operations(seven_scenes):
+    from semmap.refine.kernels import bilateral_features, spatial_features
+
+    rgb = rgb_uint8(seven_scenes[8])[:120, :160].contiguous()
+    probs = coarse_probs(colour_regions(rgb), seed=5).reshape(21, -1).t().contiguous()
+    kernels = [(dense_kernel(spatial_features(120, 160, 3.0)), 3.0),
+               (dense_kernel(bilateral_features(rgb, 80.0, 13.0), row=160), 10.0)]
+    for iterations in (1, 4):
+        compiled = mean_field(probs, kernels, iterations, compiled=True)
+        tensors = mean_field(probs, kernels, iterations, compiled=False)
+        torch.testing.assert_close(compiled, tensors, rtol=1e-4, atol=1e-6)
 
 
 @pytest.mark.slow

@@ -32,14 +32,15 @@ def safe_exp(messages: Tensor) -> Tensor:
     return messages.sub_(messages.amax(1, keepdim=True)).exp_()
 
 
-def product_normalise(probs: Tensor, messages: Tensor) -> Tensor:
+def product_normalise(probs: Tensor, messages: Tensor, compiled: bool | None = None) -> Tensor:
     """softmax(log clip(probs) + messages) over classes as clip(probs) * exp(messages - s), normalised.
 
     probs (C,N) and messages (N,C), consumed -> (C,N). s = 0 while every message is <= 60 (messages are >= 0 and
-    clipped probs >= 1e-5, so nothing over- or underflows), else each pixel's largest message.
+    clipped probs >= 1e-5, so nothing over- or underflows), else each pixel's largest message. compiled: the
+    compiled loop (default on the CPU) or tensor operations (any device).
     """
     messages = safe_exp(messages)
-    if probs.device.type == "cpu":
+    if probs.device.type == "cpu" if compiled is None else compiled:
         return torch.from_numpy(weighted_normalise(probs.numpy(), messages.numpy(), UNARY_CLIP))
     out = probs.clamp(UNARY_CLIP, 1.0).mul_(messages.t())
     return out.div_(out.sum(0, keepdim=True))
@@ -61,20 +62,21 @@ def normalise_exp(energy: Tensor) -> Tensor:
 
 
 def mean_field(probs: Tensor, kernels: list[tuple[DenseKernel, float]], iterations: int,
-               messages: Messages | None = None) -> Tensor:
+               messages: Messages | None = None, compiled: bool | None = None) -> Tensor:
     """Q = softmax(-U), then I times Q = softmax(-U + sum_k w_k K~_k Q), with U = -log(probs) (N,C) -> Q (N,C).
 
     This is pydensecrf's DenseCRF::inference with Potts compatibilities: kernel k's message is w_k K~_k Q
     (its filter includes the pixel itself), and each iteration updates all pixels at once. probs are clipped to
     [1e-5, 1] first, as pydensecrf.utils.unary_from_softmax does (so Q0 = the clipped probs, renormalised).
-    messages: the kernels' Messages when already built.
+    messages: the kernels' Messages when already built. compiled: each update as clip(p) * exp(m), normalised,
+    in a compiled loop (default on the CPU), or as softmax(log p + m) in tensor operations (any device).
     """
     clipped = probs.clamp(UNARY_CLIP, 1.0)
     q = clipped / (clipped @ torch.ones(clipped.shape[1], 1, dtype=clipped.dtype, device=clipped.device))
     if not kernels or not iterations:
         return q
     messages = messages or Messages(kernels)
-    if clipped.device.type == "cpu":  # softmax(log p + m) as p * exp(m), normalised (see product_normalise)
+    if clipped.device.type == "cpu" if compiled is None else compiled:  # p * exp(m), see product_normalise
         for _ in range(iterations):
             q = safe_exp(messages(q))
             weighted_normalise_rows(clipped.numpy(), q.numpy())
