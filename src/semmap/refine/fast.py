@@ -9,9 +9,9 @@ from torch import Tensor
 
 from semmap.errors import ConfigError
 from semmap.refine.checks import CRFParameters, check_inputs
-from semmap.refine.lattice_kernels import compiled_threads, weighted_normalise, weighted_normalise_rows
 from semmap.refine.kernels import (DenseKernel, FinalMessages, Messages, bilateral_features, dense_kernel,
                                    spatial_features, subset_kernel)
+from semmap.refine.lattice_kernels import compiled_threads, weighted_normalise, weighted_normalise_rows
 
 UNARY_CLIP = 1e-5  # probabilities are clipped here before -log, as pydensecrf.utils.unary_from_softmax
 _SAFE_EXP = 60.0  # while every energy is below this, plain exp(E) is safe for every pixel (see normalise_exp)
