@@ -111,33 +111,30 @@ def _simplices_of(features, scale, rem0, rank, bary, start, stop):
 
 
 @njit(cache=True, nogil=True)
-def _insert(table_keys, table_values, key, value) -> int:
-    """Insert key -> value unless present; returns the stored value. Linear probing, power-of-two size."""
+def _slot(table_keys, key) -> int:
+    """The slot of key in the hash table, or the empty slot where it would go. Linear probing, power-of-two size."""
     mask = table_keys.shape[0] - 1
     slot = (key * np.int64(0x9E3779B97F4A7C15)) >> np.int64(20) & mask
-    while True:
-        found = table_keys[slot]
-        if found == key:
-            return table_values[slot]
-        if found == _EMPTY:
-            table_keys[slot] = key
-            table_values[slot] = value
-            return value
+    while table_keys[slot] != key and table_keys[slot] != _EMPTY:
         slot = (slot + 1) & mask
+    return slot
+
+
+@njit(cache=True, nogil=True)
+def _insert(table_keys, table_values, key, value) -> int:
+    """Insert key -> value unless present; returns the stored value."""
+    slot = _slot(table_keys, key)
+    if table_keys[slot] == _EMPTY:
+        table_keys[slot] = key
+        table_values[slot] = value
+    return table_values[slot]
 
 
 @njit(cache=True, nogil=True)
 def _find(table_keys, table_values, key) -> int:
     """The value of key, -1 when absent."""
-    mask = table_keys.shape[0] - 1
-    slot = (key * np.int64(0x9E3779B97F4A7C15)) >> np.int64(20) & mask
-    while True:
-        found = table_keys[slot]
-        if found == key:
-            return table_values[slot]
-        if found == _EMPTY:
-            return -1
-        slot = (slot + 1) & mask
+    slot = _slot(table_keys, key)
+    return table_values[slot] if table_keys[slot] == key else -1
 
 
 @njit(cache=True, nogil=True)
