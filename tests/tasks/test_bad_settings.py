@@ -50,6 +50,7 @@ EVALUATE = [
     ([*MAPS, "task.figures=maybe"], ["task.figures=maybe: must be true or false"]),
     (["crf.iterations=9"], ["crf.iterations=9: must be an integer in 0..5"]),
     (["crf.backend=nope"], ["crf.backend=nope: must be one of fast, pydensecrf"]),
+    (["crf.downsample=8"], ["crf.downsample=8: must be an integer in 1..4"]),
     (["task=segmentation", "ckpt_path=model.ckpt", "task.split=bogus"],
      ["task.split=bogus: must be one of train, val, test, or null"]),
     (["data.image_size=[4,4]"], ["data.image_size=[4, 4]: must be [H, W]", "integer >= 8"]),

@@ -52,7 +52,8 @@ SPECIAL = {"_target_": text(kind="a class or function path, e.g. pkg.module.Name
 
 CRF = {"iterations": iterations, "gaussian_sxy": positive, "gaussian_compat": nonnegative,
        "bilateral_sxy": positive, "bilateral_srgb": positive, "bilateral_compat": nonnegative, "device": crf_device,
-       "threads": threads}
+       "threads": threads,
+       "downsample": integer(1, 4, note="iterations before the last on every n-th pixel; 1 = all on every pixel")}
 
 DATA = {"name": text(), "root": path(null=True), "scenes": scene_names, "every_n": count, "image_size": image_size,
         "intrinsics": list_of(number(), length=4, said="[fx, fy, cx, cy] (4 numbers)", null=True),
