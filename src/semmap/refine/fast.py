@@ -152,7 +152,7 @@ class FastDenseCRF(CRFParameters):
         if self.iterations == 0:
             return probs
         if self.downsample > 1 and (self.gaussian_compat > 0 or self.bilateral_compat > 0):
-            return self._refine_coarse(probs, rgb)
+            return self._refine_coarse(probs.to(self.device), rgb).to(probs.device)
         kernels = []
         if self.gaussian_compat > 0:
             kernels.append((self.spatial_kernel(H, W), self.gaussian_compat))
@@ -164,10 +164,10 @@ class FastDenseCRF(CRFParameters):
 
     def _refine_coarse(self, probs: Tensor, rgb: Tensor) -> Tensor:
         """Iterations 1..I-1 on every f-th pixel of every f-th row (f = downsample), the last on all pixels: each
-        pixel's final message comes from the coarse q, sliced at its own colour and position."""
+        pixel's final message comes from the coarse q, sliced at its own colour and position. probs are on the
+        CRF's device already."""
         C, H, W = probs.shape
         f = self.downsample
-        probs = probs.to(self.device)
         h, w = -(-H // f), -(-W // f)
         coarse = probs[:, ::f, ::f].reshape(C, -1).t().contiguous()  # (n,C)
         kernels, bilateral = [], None
