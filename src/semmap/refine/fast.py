@@ -25,8 +25,8 @@ def coarse_points(height: int, width: int, step: int, device=None) -> Tensor:
 
 
 def safe_exp(messages: Tensor) -> Tensor:
-    """exp(messages - s) in place for messages (N,C) >= 0: s = 0 while every message is <= 60, else each row's
-    largest (a common factor per pixel, which its normalisation removes)."""
+    """exp(messages - s) in place for messages (N,C): s = 0 while every value is <= 60, else each row's largest
+    (a common factor per pixel, which its normalisation removes)."""
     if float(messages.max()) <= _SAFE_EXP:
         return messages.exp_()
     return messages.sub_(messages.amax(1, keepdim=True)).exp_()
@@ -47,16 +47,13 @@ def product_normalise(probs: Tensor, messages: Tensor, compiled: bool | None = N
 
 
 def normalise_exp(energy: Tensor) -> Tensor:
-    """Softmax over classes of energy (N,C), in place: exp(E - s) / sum exp(E - s).
+    """Softmax over classes of energy (N,C), in place: exp(E - s) / sum exp(E - s), s as in safe_exp.
 
     Each pixel's best energy is >= log(1/C) (its unary part, the log of clipped probabilities summing to at
     least one, has a term >= log(1/C); messages are >= 0), so while every energy is <= 60 plain exp(E) neither
     overflows nor underflows (s = 0). Otherwise s is the per-pixel maximum, as in pydensecrf's expAndNormalize.
     """
-    if float(energy.max()) <= _SAFE_EXP:
-        energy.exp_()
-    else:
-        energy.sub_(energy.amax(1, keepdim=True)).exp_()
+    energy = safe_exp(energy)
     total = energy @ torch.ones(energy.shape[1], 1, dtype=energy.dtype, device=energy.device)
     return energy.div_(total)
 

@@ -103,13 +103,6 @@ def elevation_matrix(d: int, device=None) -> Tensor:
     return E.to(torch.float32).to(device)
 
 
-def _stable_argsort(keys: Tensor, top: int) -> Tensor:
-    """Stable argsort (int32) of non-negative int32 keys <= top; numpy's radix sort on CPU when they fit 16 bits."""
-    if keys.device.type == "cpu" and top < 2**16:
-        return torch.from_numpy(np.argsort(keys.numpy().astype(np.uint16), kind="stable").astype(np.int32))
-    return torch.sort(keys, stable=True).indices.to(torch.int32)
-
-
 def simplices(features: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """Features (N,d) -> the enclosing simplex of each point, channels first: rem0 (d+1,N) float (its 0-coloured
     vertex, multiples of d+1), rank (d+1,N) float (the order of the coordinates), barycentric weights (d+1,N)."""
@@ -187,7 +180,7 @@ def group_points(flat: Tensor, num_points: int) -> tuple[Tensor, Tensor]:
     if flat.device.type == "cpu":
         order, bags = lattice_kernels.group_by_point(flat.numpy(), num_points)
         return torch.from_numpy(order), torch.from_numpy(bags)
-    order = _stable_argsort(flat, num_points)
+    order = torch.sort(flat, stable=True).indices.to(torch.int32)
     bags = torch.zeros(num_points + 1, dtype=torch.int32, device=flat.device)
     bags[1:] = torch.bincount(flat, minlength=num_points + 1)[:-1].cumsum(0)
     return order, bags
