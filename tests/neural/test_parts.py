@@ -10,9 +10,9 @@ import torch
 from semmap.errors import ConfigError
 from semmap.neural.batch import FieldView, sample_patches
 from semmap.neural.bounds import bounds_from_views, check_bounds
-from semmap.neural.decoders import sdf_density
+from semmap.neural.decoders import Decoders, sdf_density
 from semmap.neural.field import SemanticField, render_rays
-from semmap.neural.fusion import Fusion, SelfAttention, ShapeFeatures, cross_attention
+from semmap.neural.fusion import Fusion, SelfAttention, ShapeFeatures, cross_attention, token_scores, weighted_tokens
 from semmap.neural.grids import FeatureGrid, normalise, sample_volume
 from semmap.neural.losses import as_patches, l1_ssim, sdf_terms
 from semmap.neural.rays import box_range, ray_samples
@@ -440,3 +440,35 @@ def test_render_rays_opacity():
         # sdf at the samples is the field's sdf at the sample points
         pts = origins[:, None] + t[..., None] * dirs[:, None]
         assert torch.allclose(out["sdf"], field(pts.reshape(-1, 3))["sdf"].reshape(R, S), atol=1e-6)
+
+
+def test_two_token_attention_equals_the_softmax_form():
+    """K = 2 (the default scales) takes the closed form; it gives what the general softmax over tokens gives, with
+    the same gradients."""
+    torch.manual_seed(3)
+    N, C = 9, 5
+    q, k, v = (torch.randn(N, 2, C, dtype=torch.float64, requires_grad=True) for _ in range(3))
+    general = weighted_tokens(torch.softmax(token_scores(q, k) / (k * k).sum(-1)[:, None, :], dim=-1), v)
+    assert torch.allclose(cross_attention(q, k, v), explicit_cross(q, k, v), atol=1e-10)
+    assert torch.allclose(cross_attention(q, k, v), general, atol=1e-10)
+    grads = torch.autograd.grad(cross_attention(q, k, v).square().sum(), (q, k, v))
+    expected = torch.autograd.grad(general.square().sum(), (q, k, v))
+    assert all(torch.allclose(a, b, atol=1e-9) for a, b in zip(grads, expected))
+    sa = SelfAttention(C).double()
+    x = torch.randn(N, 2, C, dtype=torch.float64)
+    with torch.no_grad():
+        by_hand = torch.softmax(sa.q(x) @ sa.k(x).transpose(1, 2) / math.sqrt(C), dim=-1) @ sa.v(x)
+        assert torch.allclose(sa(x), by_hand, atol=1e-10)
+
+
+def test_decoders_stacked_first_layers_equal_each_head_alone():
+    torch.manual_seed(4)
+    decoders = Decoders(12, 5, feature_dim=3, hidden=8).double()
+    g = torch.randn(7, 12, dtype=torch.float64)
+    with torch.no_grad():
+        out = decoders(g)
+        assert torch.allclose(out["sdf"], decoders.geo(g)[:, 0], atol=1e-12)
+        assert torch.allclose(out["rgb"], torch.sigmoid(decoders.rgb(g)), atol=1e-12)
+        assert torch.allclose(out["sem"], decoders.sem(g), atol=1e-12)
+        assert torch.allclose(out["feat"], decoders.feat(g), atol=1e-12)
+        assert set(Decoders(12, 5, hidden=8)(g.float())) == {"sdf", "rgb", "sem"}

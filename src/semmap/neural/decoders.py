@@ -31,8 +31,17 @@ class Decoders(nn.Module):
         self.sem = mlp(width_in, hidden, num_classes)
         self.feat = mlp(width_in, hidden, feature_dim) if feature_dim > 0 else None
 
+    def heads(self) -> list[nn.Sequential]:
+        return [self.geo, self.rgb, self.sem] + ([self.feat] if self.feat is not None else [])
+
     def forward(self, g: Tensor) -> dict[str, Tensor]:
-        out = {"sdf": self.geo(g)[:, 0], "rgb": torch.sigmoid(self.rgb(g)), "sem": self.sem(g)}
+        heads = self.heads()
+        # the heads' first layers read the same g: one product of g with their stacked weights, (N, heads*hidden)
+        first = torch.relu(torch.addmm(torch.cat([h[0].bias for h in heads]), g,
+                                       torch.cat([h[0].weight for h in heads]).T))
+        hidden = heads[0][0].out_features
+        raw = [h[2:](first[:, k * hidden:(k + 1) * hidden]) for k, h in enumerate(heads)]
+        out = {"sdf": raw[0][:, 0], "rgb": torch.sigmoid(raw[1]), "sem": raw[2]}
         if self.feat is not None:
-            out["feat"] = self.feat(g)
+            out["feat"] = raw[3]
         return out

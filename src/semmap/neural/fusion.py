@@ -34,12 +34,24 @@ def weighted_tokens(weights: Tensor, value: Tensor) -> Tensor:
     return torch.bmm(weights, value)
 
 
+def two_token_attention(query: Tensor, key_difference: Tensor, value: Tensor) -> Tensor:
+    """softmax attention over K = 2 tokens in closed form: query (N,2,C), key_difference (N,C) the first key token
+    less the second (already scaled), value (N,2,C) -> (N,2,C). A softmax of two scores is the sigmoid of their
+    difference, so each output token is v_1 + sigmoid(q . (k_0 - k_1)) (v_0 - v_1): elementwise work instead of
+    batched 2x2 products (the default field has K = 2 scales)."""
+    first = torch.sigmoid((query * key_difference[:, None, :]).sum(-1, keepdim=True))  # (N,2,1)
+    second_value = value[:, 1:2]
+    return second_value + first * (value[:, 0:1] - second_value)
+
+
 def cross_attention(query: Tensor, key: Tensor, value: Tensor, eps: float = 1e-6) -> Tensor:
     """softmax(query key^T / ||key||^2) value, per sample: (N,K,C) each -> (N,K,C).
 
     The paper's T_sem = softmax(f_geo f_shape^T / ||f_shape||^2) f_sem (key norms per key token)."""
-    scores = token_scores(query, key) / (key * key).sum(-1).clamp_min(eps)[:, None, :]
-    return weighted_tokens(torch.softmax(scores, dim=-1), value)
+    norms = (key * key).sum(-1).clamp_min(eps)  # (N,K)
+    if key.shape[1] == 2:
+        return two_token_attention(query, key[:, 0] / norms[:, 0:1] - key[:, 1] / norms[:, 1:2], value)
+    return weighted_tokens(torch.softmax(token_scores(query, key) / norms[:, None, :], dim=-1), value)
 
 
 class SelfAttention(nn.Module):
@@ -51,8 +63,10 @@ class SelfAttention(nn.Module):
         self.scale = 1.0 / math.sqrt(channels)
 
     def forward(self, x: Tensor) -> Tensor:
-        q, k, v = self.q(x), self.k(x), self.v(x)
-        return weighted_tokens(torch.softmax(token_scores(q, k) * self.scale, dim=-1), v)
+        q, v = self.q(x), self.v(x)
+        if x.shape[1] == 2:  # the keys enter only as their difference, which is linear in the tokens
+            return two_token_attention(q, self.k(x[:, 0] - x[:, 1]) * self.scale, v)
+        return weighted_tokens(torch.softmax(token_scores(q, self.k(x)) * self.scale, dim=-1), v)
 
 
 class ShapeFeatures(nn.Module):
