@@ -135,3 +135,18 @@ def test_cached_training_frames_match_decoding_each_time(synthetic):
     assert set(cached._cache) == {0, 7}
     assert dm.train_dataloader().dataset is dm.train_dataloader().dataset  # one cache for every epoch's loader
     assert len(dm.val_dataloader().dataset) == len(range(0, len(dm.frames("val")), 20))  # every 20th (one val scene)
+
+
+def test_a_script_without_a_main_guard_stops_with_a_message_instead_of_hanging(tmp_path):
+    """The renderer's spawned workers re-import the main script; one that renders at import would make them wait on
+    the lock their parent holds while it waits for them."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "render_at_import.py"
+    script.write_text("import os\nos.cpu_count = lambda: 2  # two scenes, two worker processes\n"
+                      "from semmap.data.synthetic import generate_scenes\n"
+                      f"generate_scenes({str(tmp_path / 'cache')!r}, num_scenes=2, frames_per_scene=2, progress=False)\n")
+    run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert run.returncode != 0
+    assert 'if __name__ == "__main__":' in run.stderr

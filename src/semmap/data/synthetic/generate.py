@@ -22,7 +22,7 @@ from semmap.data.synthetic.path import camera_path
 from semmap.data.synthetic.render import SceneArrays, cast, incidence_cos, shade_hits
 from semmap.data.synthetic.sensor import depth_to_mm, noisy_colour, noisy_depth
 from semmap.types import Intrinsics
-from semmap.errors import ConfigError
+from semmap.errors import ConfigError, DataError
 from semmap.utils.io import atomic_path, write_rgb
 
 log = logging.getLogger(__name__)
@@ -103,8 +103,8 @@ def generate_scenes(root: str | Path | None = None, num_scenes: int = 25, frames
     if (folder / TSV_NAME).is_file() and all((folder / n / "COMPLETE").is_file() for n in names):
         return folder
     folder.mkdir(parents=True, exist_ok=True)
-    with open(folder / ".lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # one process renders; the others wait here, then find it done
+    with open(folder / ".lock", "a+") as lock:  # "a+": opening must not wipe the holder's pid
+        hold_render_lock(lock, folder)  # one process renders; the others wait here, then find it done
         kinds = list(ROOM_KINDS)
         order = np.random.default_rng(seed).permutation(len(kinds))
         todo = [k for k, n in enumerate(names) if not (folder / n / "COMPLETE").is_file()]
@@ -127,6 +127,30 @@ def generate_scenes(root: str | Path | None = None, num_scenes: int = 25, frames
             with atomic_path(folder / TSV_NAME) as tmp:
                 write_tsv(tmp)
     return folder
+
+
+def hold_render_lock(lock, folder: Path) -> None:
+    """Take the folder's render lock, waiting while another process renders; the holder writes its pid in.
+
+    A process started by multiprocessing's spawn re-imports the parent's main script; a script that builds the
+    synthetic scenes outside `if __name__ == "__main__":` would then wait here for its own parent, which waits
+    for it: that is refused with a message instead of hanging."""
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        lock.seek(0)
+        holder = lock.read().strip()
+        importing_main = getattr(multiprocessing.current_process(), "_inheriting", False)  # as spawn's own check
+        if (importing_main or multiprocessing.parent_process() is not None) and holder == str(os.getppid()):
+            raise DataError(folder, "the synthetic scenes are being rendered by this process's parent, which "
+                            "waits for this process: a script that starts processes (the renderer does) must keep "
+                            "its code under `if __name__ == \"__main__\":`") from None
+        log.info("waiting for process %s, which is rendering into %s", holder or "(unknown)", folder)
+        fcntl.flock(lock, fcntl.LOCK_EX)
+    lock.seek(0)
+    lock.truncate()
+    lock.write(str(os.getpid()))
+    lock.flush()
 
 
 def _one_thread() -> None:
