@@ -24,8 +24,8 @@ FUSIONS = ("concat", "cross", "cross_self")
 
 
 def token_scores(query: Tensor, key: Tensor) -> Tensor:
-    """query key^T per sample: (N,K,C), (N,K,C) -> (N,K,K) (batched products: a quarter faster forward and
-    backward than broadcasting at K = 2 on the CPU)."""
+    """query key^T per sample: (N,K,C), (N,K,C) -> (N,K,K) as batched products (K = 2 takes
+    two_token_attention instead)."""
     return torch.bmm(query, key.transpose(1, 2))
 
 
