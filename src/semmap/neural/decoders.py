@@ -39,8 +39,7 @@ class Decoders(nn.Module):
         # the heads' first layers read the same g: one product of g with their stacked weights, (N, heads*hidden)
         first = torch.relu(torch.addmm(torch.cat([h[0].bias for h in heads]), g,
                                        torch.cat([h[0].weight for h in heads]).T))
-        hidden = heads[0][0].out_features
-        raw = [h[2:](first[:, k * hidden:(k + 1) * hidden]) for k, h in enumerate(heads)]
+        raw = [h[2:](part) for h, part in zip(heads, first.split(heads[0][0].out_features, dim=1))]
         out = {"sdf": raw[0][:, 0], "rgb": torch.sigmoid(raw[1]), "sem": raw[2]}
         if self.feat is not None:
             out["feat"] = raw[3]

@@ -40,7 +40,7 @@ def product_normalise(probs: Tensor, messages: Tensor, compiled: bool | None = N
     compiled loop (default on the CPU) or tensor operations (any device).
     """
     messages = safe_exp(messages)
-    if probs.device.type == "cpu" if compiled is None else compiled:
+    if (probs.device.type == "cpu") if compiled is None else compiled:
         return torch.from_numpy(weighted_normalise(probs.numpy(), messages.numpy(), UNARY_CLIP))
     out = probs.clamp(UNARY_CLIP, 1.0).mul_(messages.t())
     return out.div_(out.sum(0, keepdim=True))
@@ -73,7 +73,7 @@ def mean_field(probs: Tensor, kernels: list[tuple[DenseKernel, float]], iteratio
     if not kernels or not iterations:
         return q
     messages = messages or Messages(kernels)
-    if clipped.device.type == "cpu" if compiled is None else compiled:  # p * exp(m), see product_normalise
+    if (clipped.device.type == "cpu") if compiled is None else compiled:  # p * exp(m), see product_normalise
         for _ in range(iterations):
             q = safe_exp(messages(q))
             weighted_normalise_rows(clipped.numpy(), q.numpy())

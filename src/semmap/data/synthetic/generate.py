@@ -141,7 +141,7 @@ def hold_render_lock(lock, folder: Path) -> None:
         lock.seek(0)
         holder = lock.read().strip()
         importing_main = getattr(multiprocessing.current_process(), "_inheriting", False)  # as spawn's own check
-        if (importing_main or multiprocessing.parent_process() is not None) and holder == str(os.getppid()):
+        if importing_main and holder == str(os.getppid()):
             raise DataError(folder, "the synthetic scenes are being rendered by this process's parent, which "
                             "waits for this process: a script that starts processes (the renderer does) must keep "
                             "its code under `if __name__ == \"__main__\":`") from None
