@@ -43,6 +43,7 @@ datamodule:
   crop_size: [224, 224]
   scale_area: [0.25, 1.0]  # random rescale by area, then a random crop (the paper's augmentation)
   flip: true
+  class_focus: 0.0       # probability that a crop is placed around a pixel of a class drawn uniformly among its frame's
   augment: true          # false: whole training frames, no rescale, crop or flip
   train_samples_per_epoch: null
   cache_frames: true     # decoded training frames kept in memory: only the first epoch reads and decodes images

@@ -5,7 +5,7 @@ import torch
 
 from semmap.classes import NUM_CLASSES
 from semmap.data.datamodule import RGBDDataModule, split_scenes
-from semmap.data.transforms import TrainAugment, normalize_rgbd, random_crop, rescale
+from semmap.data.transforms import TrainAugment, normalize_rgbd, random_crop, rescale, window_around
 from semmap.errors import ConfigError
 
 
@@ -42,6 +42,44 @@ def test_train_augment_shapes_and_area_range():
         assert x.min() >= -1 and x.max() <= 1 and y.dtype == torch.int64
     with pytest.raises(ConfigError):
         TrainAugment(scale_area=(0.0, 1.0))
+
+
+def test_train_augment_resizes_the_window_it_cuts():
+    # a frame of vertical stripes 8 px wide: at area 0.25 (factor 0.5) a 16 px crop spans a 32 px window
+    label = (torch.arange(64) // 8 % 2 + 1).expand(48, 64).clone()
+    rgb, depth = label.float().expand(3, 48, 64) / 2, label.float()[None]
+    aug = TrainAugment(crop_size=(16, 16), scale_area=(0.25, 0.25), flip=False, max_depth=10.0)
+    x, y = aug(rgb, depth, label, generator=torch.Generator().manual_seed(3))
+    runs = (y[0, 1:] != y[0, :-1]).sum()  # stripes 4 px wide in the crop: 3 or 4 changes along a row
+    assert y.shape == (16, 16) and int(runs) in (3, 4)
+    assert torch.equal(((x[3] + 1) / 2 * 10).round().long(), y)  # depth (nearest) stays aligned with the labels
+
+
+def test_window_around_holds_a_pixel_of_a_drawn_class():
+    label = torch.ones(60, 80, dtype=torch.long)
+    label[50, 70] = 9  # one pixel of a rare class
+    g = torch.Generator().manual_seed(0)
+    hits = 0
+    for _ in range(200):
+        top, left = window_around(label, (20, 20), g)
+        assert 0 <= top <= 40 and 0 <= left <= 60
+        hits += top <= 50 < top + 20 and left <= 70 < left + 20
+    assert 70 <= hits <= 130  # classes drawn uniformly: about half the windows hold the single pixel
+    assert window_around(torch.zeros(10, 10, dtype=torch.long), (4, 4), g) is None  # nothing labelled
+
+
+def test_class_focus_shows_rare_classes_more_often():
+    label = torch.full((120, 160), 2, dtype=torch.long)
+    label[100:104, 10:14] = 11  # 16 of 19200 pixels
+    rgb, depth = torch.rand(3, 120, 160), torch.rand(1, 120, 160)
+    seen = {}
+    for focus in (0.0, 1.0):
+        aug = TrainAugment(crop_size=(32, 32), scale_area=(1.0, 1.0), max_depth=1.0, class_focus=focus)
+        g = torch.Generator().manual_seed(1)
+        seen[focus] = sum(bool((aug(rgb, depth, label, generator=g)[1] == 11).any()) for _ in range(200))
+    assert seen[0.0] < 30 and seen[1.0] > 80
+    with pytest.raises(ConfigError, match="class_focus"):
+        TrainAugment(class_focus=1.5)
 
 
 def test_split_scenes_is_deterministic_and_disjoint():

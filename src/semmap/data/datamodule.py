@@ -94,13 +94,14 @@ class RGBDDataModule(L.LightningDataModule):
                  test_fraction: float = 0.2, batch_size: int = 8, eval_batch_size: int = 1, num_workers: int = 0,
                  crop_size=(224, 224), scale_area=(0.25, 1.0), flip: bool = True, max_depth: float = 10.0,
                  train_samples_per_epoch: int | None = None, cache_frames: bool = False, split_group: int = 1,
-                 eval_every_n: int = 1, augment: bool = True, num_classes: int = NUM_CLASSES):
+                 eval_every_n: int = 1, augment: bool = True, num_classes: int = NUM_CLASSES,
+                 class_focus: float = 0.0):
         super().__init__()
         self.dataset = dataset
         self.max_depth = float(max_depth)
         self.batch_size, self.eval_batch_size, self.num_workers = batch_size, eval_batch_size, num_workers
         # augment=False: whole training frames as they are (debug=overfit: the same batches every time)
-        self.augment = TrainAugment(crop_size, scale_area, flip, max_depth) if augment else None
+        self.augment = TrainAugment(crop_size, scale_area, flip, max_depth, class_focus) if augment else None
         self.num_classes = int(num_classes)
         self.train_samples_per_epoch = train_samples_per_epoch
         self.cache_frames = bool(cache_frames)

@@ -191,6 +191,7 @@ RULES: dict[str, Rule] = {
     "datamodule.split_group": count, "datamodule.val_fraction": fraction, "datamodule.test_fraction": fraction,
     "datamodule.train_samples_per_epoch": maybe_count, "datamodule.cache_frames": Bool(),
     "datamodule.eval_every_n": count,
+    "datamodule.class_focus": number(0, 1, note="probability of a crop placed around a pixel of a class drawn uniformly"),
     "trainer.accelerator": Device(names=("cpu", "auto"), gpu_names=("gpu", "cuda"), indexed=False),
     "trainer.devices": one_of(count, choice(-1, "auto"), list_of(integer(0), min_len=1)),
     "trainer.num_nodes": count, "trainer.strategy": text(),
