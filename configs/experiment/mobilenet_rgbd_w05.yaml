@@ -4,7 +4,7 @@
 # weights by the square root of inverse frequency (plain inverse frequency weighted walls and floors 250x below
 # sinks and read floors as tables), training frames decoded once and kept in memory, validation on every 6th
 # frame of the validation rooms. 160x160 crops cost half of 224x224 ones: 600 of them reached 74.4 / 43.9% on the
-# test rooms where 300 at 224 reached 68.2 / 40.7%, and 900 reach 78.4 / 53.3% (README, "What make demo did"). The paper's recipe is experiment=mobilenet_rgbd_w05_paper; a longer CPU schedule
+# test rooms where 300 at 224 reached 68.2 / 40.7%, and 900 reach 78.4-80.5 / 50.9-60.5% over three seeds (README, "What make demo did"). The paper's recipe is experiment=mobilenet_rgbd_w05_paper; a longer CPU schedule
 # is experiment=mobilenet_rgbd_w05_long.
 defaults:
   - override /model: mobilenet_rgbd_w05
