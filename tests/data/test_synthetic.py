@@ -1,5 +1,7 @@
 """The embedded synthetic scenes: layout on disk, determinism, geometry, labels and trackable texture."""
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -7,6 +9,7 @@ import torch
 
 from semmap.classes import CLASS_ID, NUM_CLASSES
 from semmap.data.synthetic import SyntheticScenes, generate_scenes
+from semmap.data.synthetic.generate import default_cache_dir
 from semmap.errors import ConfigError
 from semmap.geometry.se3 import is_rigid
 
@@ -150,3 +153,10 @@ def test_a_script_without_a_main_guard_stops_with_a_message_instead_of_hanging(t
     run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
     assert run.returncode != 0
     assert 'if __name__ == "__main__":' in run.stderr
+
+
+def test_the_cache_folder_is_semmap_cache_and_an_empty_value_counts_as_unset(monkeypatch, tmp_path):
+    monkeypatch.setenv("SEMMAP_CACHE", str(tmp_path))
+    assert default_cache_dir() == tmp_path
+    monkeypatch.setenv("SEMMAP_CACHE", "")  # not the working folder
+    assert default_cache_dir() == Path.home() / ".cache" / "semmap"

@@ -36,8 +36,8 @@ COLOUR_CAMERA = Intrinsics(556.0, 556.0, 319.5, 239.5, 640, 480)
 
 
 def default_cache_dir() -> Path:
-    """$SEMMAP_CACHE, else ~/.cache/semmap."""
-    return Path(os.environ.get("SEMMAP_CACHE", Path.home() / ".cache" / "semmap"))
+    """$SEMMAP_CACHE, else ~/.cache/semmap (an empty $SEMMAP_CACHE counts as unset, not as the working folder)."""
+    return Path(os.environ.get("SEMMAP_CACHE") or Path.home() / ".cache" / "semmap")
 
 
 def _matrix_text(M: np.ndarray) -> str:
