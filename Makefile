@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 
 DEMO_CKPT := $(DEMO_DIR)/train/checkpoints/last.ckpt
 
-# About 10 minutes on 2 cores (plus about 3 minutes to render the 25 synthetic scenes the first time).
+# About 11 minutes on 2 cores the first time (2 of them to render the 25 synthetic scenes), about 8.5 after.
 demo: install
 	$(PY) evaluate.py task=inspect data=synthetic output_dir=$(DEMO_DIR)/inspect
 	$(PY) train.py experiment=mobilenet_rgbd_w05 output_dir=$(DEMO_DIR)/train
