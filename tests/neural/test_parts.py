@@ -472,3 +472,30 @@ def test_decoders_stacked_first_layers_equal_each_head_alone():
         assert torch.allclose(out["sem"], decoders.sem(g), atol=1e-12)
         assert torch.allclose(out["feat"], decoders.feat(g), atol=1e-12)
         assert set(Decoders(12, 5, hidden=8)(g.float())) == {"sdf", "rgb", "sem"}
+
+
+def test_grouped_grid_lookup_equals_each_grid_alone():
+    torch.manual_seed(0)
+    field = SemanticField([0.0, 0.0, 0.0], [2.0, 1.5, 1.0], 5, geo_resolutions=(0.5, 0.2),
+                          app_resolutions=(0.5, 0.1), channels=4)
+    for grid in field.parameters():
+        grid.data.normal_()
+    points = torch.rand(300, 3) * torch.tensor([2.4, 1.9, 1.4]) - 0.2  # some outside the box (border values)
+    grouped = field.grid_tokens(points)
+    alone = (field.geo(points), field.rgb(points), field.sem(points))
+    for a, b in zip(grouped, alone):
+        assert a.shape == (300, 2, 4)
+        assert torch.allclose(a, b, atol=1e-6)
+    # the same gradients reach every plane
+    weights = [torch.randn(300, 2, 4) for _ in range(3)]
+    sum((w * a).sum() for w, a in zip(weights, grouped)).backward()
+    first = [p.grad.clone() for p in field.parameters() if p.grad is not None]
+    field.zero_grad(set_to_none=True)
+    sum((w * a).sum() for w, a in zip(weights, alone)).backward()
+    second = [p.grad.clone() for p in field.parameters() if p.grad is not None]
+    assert len(first) == len(second) == 6
+    assert all(torch.allclose(a, b, atol=1e-5) for a, b in zip(first, second))
+    # dense volumes take the one-by-one path and give the same as their own lookup
+    dense = SemanticField([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], 5, geo_resolutions=(0.5, 0.25),
+                          app_resolutions=(0.5, 0.25), channels=2, grid="dense")
+    assert torch.allclose(dense.grid_tokens(points)[2], dense.sem(points), atol=1e-6)

@@ -107,7 +107,7 @@ class SemSLAMModule(L.LightningModule):
         self.train_losses.append(values["total"])
         for key, value in terms.items():
             self.log(f"train/{key}", value, on_step=True, on_epoch=False, prog_bar=key == "total")
-        self.log("train/alpha_geo", float(self.field.alpha_geo), on_step=True, on_epoch=False)
+        self.log("train/alpha_geo", float(self.field.alpha_geo.detach()), on_step=True, on_epoch=False)
         return terms["total"]
 
     def on_train_batch_end(self, outputs, batch, batch_idx):

@@ -9,7 +9,7 @@ from torch import Tensor, nn
 
 from semmap.neural.decoders import Decoders, sdf_density
 from semmap.neural.fusion import Fusion, ShapeFeatures
-from semmap.neural.grids import MultiScaleGrid, normalise
+from semmap.neural.grids import MultiScaleGrid, grouped_lookup, normalise
 from semmap.neural.render import composite, render_weights
 
 
@@ -57,9 +57,18 @@ class SemanticField(nn.Module):
     def alpha_sem(self) -> Tensor:
         return self.log_alpha_sem.exp()
 
+    def grid_tokens(self, points_w: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """The geometry, appearance and semantic tokens at points_w (N,3), each (N,K,C): what self.geo, self.rgb
+        and self.sem give, with grids of one shape sampled in one call."""
+        types = (self.geo, self.rgb, self.sem)
+        grids = [grid for t in types for grid in t.scales]
+        features = grouped_lookup(grids, points_w)
+        K = len(self.geo.scales)
+        return tuple(torch.stack(features[j * K:(j + 1) * K], dim=1) for j in range(len(types)))
+
     def forward(self, points_w: Tensor) -> dict[str, Tensor]:
-        g = self.fusion(self.geo(points_w), self.rgb(points_w), self.sem(points_w),
-                        self.shape(normalise(points_w, self.lo, self.hi)))
+        geo, rgb, sem = self.grid_tokens(points_w)
+        g = self.fusion(geo, rgb, sem, self.shape(normalise(points_w, self.lo, self.hi)))
         out = self.decoders(g)
         out["sdf"] = out["sdf"] * self.truncation
         return out

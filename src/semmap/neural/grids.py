@@ -33,6 +33,38 @@ def sample_planes(planes: Tensor, x: Tensor) -> Tensor:
     return out[..., 0].sum(dim=0).T
 
 
+def sample_plane_sets(plane_sets: list[Tensor], x: Tensor) -> list[Tensor]:
+    """Several tri-plane sets of one shape, each (3,C,R,R), at the same points x (N,3) in [-1,1] -> one (N,C) per
+    set, as sample_planes gives it, from a single grid_sample over all their planes (its CPU backward shares out
+    the work by plane: nine or six planes keep two threads busier than three)."""
+    n = len(plane_sets)
+    coords = torch.stack([x[:, [0, 1]], x[:, [0, 2]], x[:, [1, 2]]])[:, :, None, :]  # (3,N,1,2)
+    planes = torch.cat(plane_sets) if n > 1 else plane_sets[0]
+    out = F.grid_sample(planes, coords.repeat(n, 1, 1, 1).to(planes.dtype), mode="bilinear", padding_mode="border",
+                        align_corners=True)  # (3n,C,N,1)
+    summed = out[..., 0].reshape(n, 3, *out.shape[1:3]).sum(dim=1)  # (n,C,N)
+    return [part.T for part in summed]
+
+
+def grouped_lookup(grids: list["FeatureGrid"], points_w: Tensor) -> list[Tensor]:
+    """Each grid's features at points_w (N,3) -> a list of (N,C) in the order of `grids`; tri-plane grids of one
+    shape over one box are sampled together (sample_plane_sets), the rest one by one."""
+    groups: dict[tuple, list[int]] = {}
+    for i, grid in enumerate(grids):
+        key = (grid.kind, tuple(grid.data.shape), tuple(grid.lo.tolist()), tuple(grid.hi.tolist()))
+        groups.setdefault(key if grid.kind == "planes" else (i,), []).append(i)
+    out: list[Tensor | None] = [None] * len(grids)
+    for members in groups.values():
+        first = grids[members[0]]
+        if first.kind != "planes":
+            out[members[0]] = first(points_w)
+            continue
+        x = normalise(points_w, first.lo, first.hi)
+        for i, feature in zip(members, sample_plane_sets([grids[i].data for i in members], x)):
+            out[i] = feature
+    return out
+
+
 def cells(extent: float, resolution: float) -> int:
     """Vertices along a side of `extent` metres at `resolution` metres per cell (at least 2)."""
     return max(2, int(math.ceil(extent / resolution - 1e-6)) + 1)  # a side of exactly n cells has n + 1 vertices

@@ -80,11 +80,10 @@ def sdf_terms(t: Tensor, sdf: Tensor, depth: Tensor, truncation: float) -> Tenso
     valid = depth > 0
     if not bool(valid.any()):
         return sdf.sum() * 0.0
-    t, sdf, depth = t[valid], sdf[valid], depth[valid, None]
-    target = (depth - t).clamp(max=truncation)
-    free = (depth - t) > truncation
-    near = (depth - t).abs() <= truncation
+    gap = depth[:, None] - t  # (R,S) metres in front of the observed surface
+    target = gap.clamp(max=truncation)
+    free = (gap > truncation) & valid[:, None]
+    near = (gap.abs() <= truncation) & valid[:, None]
     err = ((sdf - target) / truncation) ** 2
-    parts = [err[free].mean() if bool(free.any()) else None, err[near].mean() if bool(near.any()) else None]
-    parts = [p for p in parts if p is not None]
+    parts = [(err * mask).sum() / mask.sum() for mask in (free, near) if bool(mask.any())]  # masked means
     return sum(parts) / len(parts) if parts else sdf.sum() * 0.0

@@ -17,7 +17,7 @@ def composite(weights: Tensor, values: Tensor) -> Tensor:
     """sum_n w_n v_n: weights (R,S), values (R,S,D) -> (R,D) (or (R,S) -> (R,))."""
     if values.dim() == 2:
         return (weights * values).sum(dim=1)
-    return (weights[..., None] * values).sum(dim=1)
+    return torch.bmm(weights[:, None, :], values)[:, 0]  # one small product per ray: faster than multiply-and-sum
 
 
 def first_crossing(t: Tensor, sdf: Tensor) -> tuple[Tensor, Tensor]:

@@ -142,7 +142,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
               "ms_per_iteration": 1000 * sum(steps) / len(steps) if steps else math.nan,
               "iterations": int(trainer.global_step), "fit_seconds": fit_seconds,
               "loss_first": module.first_terms, "loss_last": module.last_terms,
-              "alpha_geo": float(field.alpha_geo), "alpha_sem": float(field.alpha_sem),
+              "alpha_geo": float(field.alpha_geo.detach()), "alpha_sem": float(field.alpha_sem.detach()),
               "bounds": [lo.tolist(), hi.tolist()], "mesh": str(mesh_path),
               "last_checkpoint": str(output_dir / "checkpoints" / "last.ckpt")
               if (output_dir / "checkpoints" / "last.ckpt").exists() else None,
