@@ -14,9 +14,10 @@ from semmap.neural.bounds import bounds_from_views
 from semmap.neural.evaluate import resized_view
 from semmap.neural.field import SemanticField
 from semmap.neural.losses import LossWeights
-from semmap.neural.online import select_window
+from semmap.neural.online import FrameRecord, MappingSettings, OnlineSLAM, select_window
 from semmap.neural.optimise import Sampling, fit_views, make_optimizer
-from semmap.neural.tracking import TrackingSettings, constant_velocity, pose_change, se3_update, track_view
+from semmap.neural.tracking import (TrackingSettings, constant_velocity, inside_box, pose_change, se3_update,
+                                    surface_points, track_view)
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 SIZE = (60, 80)
@@ -98,6 +99,10 @@ def test_pose_algebra():
     step = offset([0.02, 0.01, -0.03], 3.0)
     # a constant motion is predicted exactly
     assert torch.allclose(constant_velocity(T, T @ step), T @ step @ step, atol=1e-6)
+    # ... also as the mean over several frames, and applied to another last pose
+    assert torch.allclose(constant_velocity(T, T @ step @ step @ step, 3), T @ step @ step @ step @ step, atol=1e-5)
+    other = offset([1.0, 0.0, 0.0], -10.0)
+    assert torch.allclose(constant_velocity(T, T @ step @ step, 2, other), other @ step, atol=1e-5)
     assert torch.equal(constant_velocity(None, T), T)
     # rho moves the camera along its own axes; phi turns it about its own axes
     moved = se3_update(T, torch.tensor([0.1, 0.0, 0.0]), torch.zeros(3))
@@ -106,6 +111,43 @@ def test_pose_algebra():
     assert torch.allclose(invert(T) @ turned, offset([0, 0, 0], 10.0), atol=1e-6)
     metres, degrees = pose_change(T, T @ offset([0.03, 0.04, 0.0], 5.0))
     assert metres == pytest.approx(0.05, abs=1e-6) and degrees == pytest.approx(5.0, abs=1e-4)
+
+
+def test_the_guess_averages_the_motion_over_the_velocity_window():
+    step = offset([0.03, 0.0, 0.01], 2.0)
+    truth = [offset([0.5, -1.0, 2.0], 30.0)]
+    for _ in range(7):
+        truth.append(truth[-1] @ step)
+    tracked = [T.clone() for T in truth[:6]]
+    tracked[5][:3, 3] += torch.tensor([0.01, 0.0, 0.0])  # the last frame tracked 1 cm off
+    errors = {}
+    for window in (1, 4):
+        slam = OnlineSLAM(SemanticField([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], 3, channels=2), Sampling(), LossWeights(),
+                          MappingSettings(), TrackingSettings(velocity_window=window))
+        slam.records = [FrameRecord(i, f"f{i}", T) for i, T in enumerate(tracked)]
+        errors[window] = pose_change(slam.guess(), truth[6])[0]
+    # one step carries the 1 cm twice (the pose and the velocity); the mean over 4 steps adds a quarter of it
+    assert errors[1] == pytest.approx(0.02, abs=2e-3)
+    assert errors[4] == pytest.approx(0.0125, abs=2e-3)
+    # a failed frame is skipped: its guess stays, the velocity comes from the good ones around it
+    slam.records = [FrameRecord(i, f"f{i}", T.clone()) for i, T in enumerate(truth[:6])]
+    slam.records[4].failed = True
+    slam.records[4].T_wc = offset([9.0, 9.0, 9.0], 0.0)
+    assert pose_change(slam.guess(), truth[6])[0] < 1e-4
+
+
+def test_points_outside_the_box_are_left_out_and_a_view_beyond_it_fails(field_and_views):
+    field, views = field_and_views
+    view = views[4]
+    obs = surface_points(view, 400, torch.Generator().manual_seed(0))
+    assert inside_box(obs, view.T_wc, field.lo, field.hi).points.shape[0] == 400
+    shifted = view.T_wc.clone()
+    shifted[:3, 3] = field.hi + 2.0  # the camera outside the box, its points further out
+    assert inside_box(obs, shifted, field.lo, field.hi).points.shape[0] == 0
+    result = track_view(field, view, shifted, TrackingSettings(iterations=3), LossWeights(), SAMPLING,
+                        torch.Generator().manual_seed(5))
+    assert result.failed and "box" in result.reason
+    assert torch.equal(result.T_wc, shifted)
 
 
 def test_keyframe_windows():

@@ -8,13 +8,14 @@ import pytest
 import torch
 
 from semmap.errors import ConfigError
-from semmap.neural.batch import FieldView, sample_patches
+from semmap.neural.batch import FieldView, RayBatch, sample_patches
 from semmap.neural.bounds import bounds_from_views, check_bounds
 from semmap.neural.decoders import Decoders, sdf_density
 from semmap.neural.field import SemanticField, render_rays
 from semmap.neural.fusion import Fusion, SelfAttention, ShapeFeatures, cross_attention, token_scores, weighted_tokens
 from semmap.neural.grids import FeatureGrid, normalise, sample_volume
-from semmap.neural.losses import as_patches, l1_ssim, sdf_terms
+from semmap.neural.losses import LossWeights, as_patches, l1_ssim, sdf_terms
+from semmap.neural.optimise import Sampling, step_losses
 from semmap.neural.rays import box_range, ray_samples
 from semmap.neural.render import composite, first_crossing, render_weights
 
@@ -472,6 +473,34 @@ def test_decoders_stacked_first_layers_equal_each_head_alone():
         assert torch.allclose(out["sem"], decoders.sem(g), atol=1e-12)
         assert torch.allclose(out["feat"], decoders.feat(g), atol=1e-12)
         assert set(Decoders(12, 5, hidden=8)(g.float())) == {"sdf", "rgb", "sem"}
+
+
+def test_rays_whose_surface_lies_beyond_the_box_take_no_part():
+    torch.manual_seed(0)
+    field = small_field()
+    P, p = 2, 3
+    R = P * p * p
+    dirs = torch.nn.functional.normalize(torch.rand(R, 3) * 0.2 + torch.tensor([0.0, 0.0, 1.0]), dim=1)
+    dirs = dirs / dirs[:, 2:3]  # t is the z-depth, as pixel rays are
+
+    def batch(outside_depth: float, outside_rgb: float) -> RayBatch:
+        depth = torch.cat([torch.full((p * p,), 0.6), torch.full((p * p,), outside_depth)])
+        rgb = torch.cat([torch.full((p * p, 3), 0.5), torch.full((p * p, 3), outside_rgb)])
+        probs = torch.full((R, 21), 1.0 / 21)
+        return RayBatch(torch.full((R, 3), 0.1), dirs, rgb, depth, probs, torch.ones(R, dtype=torch.long),
+                        torch.ones(R, dtype=torch.bool), None, p)
+
+    def terms(b: RayBatch) -> dict[str, float]:
+        out = step_losses(field, b, Sampling(stratified=8, surface=4), LossWeights(), torch.Generator().manual_seed(0))
+        return {k: float(v.detach()) for k, v in out.items()}
+
+    # the second patch's surface is 5 m away, beyond the 1 m box: its depth and colour do not matter
+    far, far_other = terms(batch(5.0, 0.9)), terms(batch(8.0, 0.1))
+    assert far == pytest.approx(far_other, rel=1e-6)
+    # inside the box the same rays count
+    inside = terms(batch(0.7, 0.9))
+    assert inside["depth"] != pytest.approx(far["depth"], rel=1e-3)
+    assert all(math.isfinite(v) for v in far.values())
 
 
 def test_grouped_grid_lookup_equals_each_grid_alone():

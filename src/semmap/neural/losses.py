@@ -51,11 +51,13 @@ def l1_ssim(pred: Tensor, target: Tensor, size: int, share: float, mask: Tensor 
     return (1 - share) * l1 + share * (1 - s)
 
 
-def loss_terms(rendered: dict[str, Tensor], batch: RayBatch, weights: LossWeights, truncation: float) -> dict[str, Tensor]:
+def loss_terms(rendered: dict[str, Tensor], batch: RayBatch, weights: LossWeights, truncation: float,
+               keep: Tensor | None = None) -> dict[str, Tensor]:
     """The terms of one step: rgb, sem, depth, feat (absent without features), sdf, and total (their weighted
-    sum). Depth terms use only rays with valid depth; semantics only labelled rays."""
+    sum). Depth terms use only rays with valid depth; semantics only labelled rays; colour and features only the
+    rays of `keep` (R,) bool when it is given."""
     valid = batch.depth > 0
-    terms = {"rgb": l1_ssim(rendered["rgb"], batch.rgb, batch.patch, weights.ssim_rgb)}
+    terms = {"rgb": l1_ssim(rendered["rgb"], batch.rgb, batch.patch, weights.ssim_rgb, keep)}
     sem = l1_ssim(rendered["sem"], batch.probs, batch.patch, weights.ssim_sem, batch.labelled)
     if bool(batch.labelled.any()) and weights.ce_sem > 0:
         p = rendered["sem"][batch.labelled].gather(1, batch.labels[batch.labelled][:, None])[:, 0]
@@ -63,7 +65,9 @@ def loss_terms(rendered: dict[str, Tensor], batch: RayBatch, weights: LossWeight
     terms["sem"] = sem
     terms["depth"] = (rendered["depth"] - batch.depth).abs()[valid].mean() if bool(valid.any()) else sem * 0.0
     if batch.features is not None and "feat" in rendered:
-        terms["feat"] = (rendered["feat"] - batch.features).abs().mean()
+        gap = (rendered["feat"] - batch.features).abs().mean(dim=1)
+        gap = gap if keep is None else gap[keep]
+        terms["feat"] = gap.mean() if gap.numel() else rendered["feat"].sum() * 0.0
     terms["sdf"] = sdf_terms(rendered["t"], rendered["sdf"], batch.depth, truncation)
     total = (weights.rgb * terms["rgb"] + weights.sem * terms["sem"] + weights.depth * terms["depth"]
              + weights.sdf * terms["sdf"])

@@ -15,8 +15,7 @@ from semmap.neural.batch import FieldView, sample_patches
 from semmap.neural.field import SemanticField
 from semmap.neural.losses import LossWeights
 from semmap.neural.optimise import Sampling, make_optimizer, step_losses
-from semmap.geometry.se3 import invert
-from semmap.neural.tracking import TrackingSettings, TrackResult, track_view
+from semmap.neural.tracking import TrackingSettings, TrackResult, constant_velocity, track_view
 
 SELECTIONS = ("recent", "random")
 
@@ -102,13 +101,16 @@ class OnlineSLAM:
         self._map_sampling = replace(self.sampling, stratified=self.mapping.stratified, surface=self.mapping.surface)
 
     def guess(self) -> Tensor:
-        """The constant-velocity guess of the next pose: the motion between the last two frames that did not fail,
-        applied to the last frame (failed frames keep their guess, so errors do not compound)."""
-        good = [r for r in self.records if not r.failed][-2:]
+        """The constant-velocity guess of the next pose: the mean motion per frame over the last
+        tracking.velocity_window + 1 frames that did not fail, applied to the last frame (failed frames keep
+        their guess, so errors do not compound)."""
+        good = [r for r in self.records if not r.failed]
         last = self.records[-1].T_wc
         if len(good) < 2:
             return last.clone()
-        return last @ (invert(good[0].T_wc) @ good[1].T_wc)
+        window = self.tracking.velocity_window if self.tracking is not None else 1
+        first = good[-min(max(window, 1) + 1, len(good))]
+        return constant_velocity(first.T_wc, good[-1].T_wc, good[-1].index - first.index, last)
 
     def step(self, view: FieldView, T_given: Tensor | None = None, heldout: bool = False) -> FrameRecord:
         """Track (or take T_given), then map when it is time; view.T_wc is not read."""

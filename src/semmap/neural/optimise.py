@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 from torch import Tensor
@@ -29,12 +29,19 @@ class Sampling:
 
 def step_losses(field: SemanticField, batch: RayBatch, sampling: Sampling, weights: LossWeights,
                 generator: torch.Generator | None = None) -> dict[str, Tensor]:
-    """Render the batch's rays at jittered samples and return the loss terms (see losses.loss_terms)."""
+    """Render the batch's rays at jittered samples and return the loss terms (see losses.loss_terms). Rays whose
+    observed surface lies beyond the field's box take no part in the colour, semantic and depth terms."""
     near, far = box_range(batch.origins, batch.dirs, field.lo, field.hi, sampling.near)
     far = torch.maximum(far, near + 1e-3)
+    outside = batch.depth > far  # the observed surface lies beyond the box: the field cannot hold it
+    keep = None
+    if bool(outside.any()):
+        batch = replace(batch, depth=torch.where(outside, torch.zeros_like(batch.depth), batch.depth),
+                        labelled=batch.labelled & ~outside)
+        keep = ~outside
     t = ray_samples(near, far, batch.depth, sampling.stratified, sampling.surface, sampling.band, generator)
     rendered = render_rays(field, batch.origins, batch.dirs, t)
-    return loss_terms(rendered, batch, weights, field.truncation)
+    return loss_terms(rendered, batch, weights, field.truncation, keep)
 
 
 @torch.no_grad()

@@ -33,7 +33,9 @@ class TrackingSettings:
     also fails a frame whose loss exceeds `max_loss_growth` times the median of its recent good frames). The loss
     weights are the mapping's times `rgb_scale`, `sem_scale` and `depth_scale`: the CPU-sized field's colour and
     class boundaries are blurred by a centimetre or two, and at mapping weights they pull the pose off the truth.
-    The defaults here are SNI-SLAM's where it gives one; configs/mapper/default.yaml holds ours for the CPU."""
+    Observed points outside the field's box are left out; a frame with fewer than `min_inside` of its points inside
+    fails. The online loop's guess is the mean motion per frame over the last `velocity_window` good frames (1: the last
+    step alone). The defaults here are SNI-SLAM's where it gives one; configs/mapper/default.yaml holds ours for the CPU."""
 
     mode: str = "surface"
     iterations: int = 8
@@ -44,6 +46,8 @@ class TrackingSettings:
     lr_rotation: float = 0.001
     stratified: int = 8
     surface: int = 8
+    velocity_window: int = 1
+    min_inside: float = 0.25
     rgb_scale: float = 0.1
     sem_scale: float = 0.25
     depth_scale: float = 2.5
@@ -67,11 +71,22 @@ class TrackResult:
     moved_deg: float
 
 
-def constant_velocity(T_prev2: Tensor | None, T_prev: Tensor) -> Tensor:
-    """The next pose if the camera keeps the motion of its last two frames: T_prev (T_prev2^-1 T_prev)."""
+def constant_velocity(T_prev2: Tensor | None, T_prev: Tensor, frames: int = 1, T_last: Tensor | None = None) -> Tensor:
+    """The next pose if the camera keeps its mean motion per frame between T_prev2 and T_prev, `frames` frames
+    apart (the se(3) logarithm of T_prev2^-1 T_prev divided by `frames`), applied to T_last (default T_prev).
+
+    A mean over several frames is less noisy than the last step alone: a tracked pose 1 cm off makes a one-frame
+    velocity 1 cm off and the next guess 2 cm off, a four-frame velocity a quarter of that."""
+    last = T_prev if T_last is None else T_last
     if T_prev2 is None:
-        return T_prev.clone()
-    return T_prev @ (invert(T_prev2) @ T_prev)
+        return last.clone()
+    with torch.no_grad():
+        relative = invert(T_prev2.double()) @ T_prev.double()
+        if frames == 1:
+            step = relative
+        else:
+            step = Se3.exp(Se3.from_matrix(relative[None]).log() / frames).matrix()[0]
+        return (last.double() @ step).to(last.dtype)
 
 
 def se3_update(T: Tensor, rho: Tensor, phi: Tensor) -> Tensor:
@@ -135,6 +150,14 @@ def surface_points(view: FieldView, count: int, generator: torch.Generator | Non
     return SurfacePoints(points.to(torch.float32), view.rgb[:, v, u].T, labels, labelled)
 
 
+def inside_box(obs: SurfacePoints, T_wc: Tensor, lo: Tensor, hi: Tensor) -> SurfacePoints:
+    """The observed points that lie in the box [lo, hi] when the camera is at T_wc (4,4): outside it the field
+    holds its border values, which say nothing about where the surface is."""
+    world = obs.points @ T_wc[:3, :3].T + T_wc[:3, 3]
+    keep = ((world >= lo) & (world <= hi)).all(dim=1)
+    return SurfacePoints(obs.points[keep], obs.rgb[keep], obs.labels[keep], obs.labelled[keep])
+
+
 def surface_loss(field: SemanticField, obs: SurfacePoints, T_wc: Tensor, weights: LossWeights) -> Tensor:
     """depth: |sdf| of the observed points moved to the world (in truncations, capped at one: points in unmapped
     space, whose distance means nothing yet, pull no harder than a truncation); colour: L1 to the pixels' colour;
@@ -165,7 +188,12 @@ def track_view(field: SemanticField, view: FieldView, T_guess: Tensor, settings:
     steps = max(settings.iterations, 1)
     schedule = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda k: 0.1 + 0.45 * (1 + math.cos(math.pi * k / steps)))
     if settings.mode == "surface":
-        obs = surface_points(view, settings.pixels, generator)
+        drawn = surface_points(view, settings.pixels, generator)
+        obs = inside_box(drawn, T_guess, field.lo, field.hi)
+        if obs.points.shape[0] < settings.min_inside * drawn.points.shape[0]:
+            reason = (f"only {obs.points.shape[0]} of {drawn.points.shape[0]} observed points lie in the map's box "
+                      "(mapper.bounds, mapper.online_margin)")
+            return TrackResult(T_guess.clone(), True, reason, math.nan, math.nan, 0.0, 0.0)
         loss_at = lambda T: surface_loss(field, obs, T, weights)  # noqa: E731
         check_loss = lambda T: float(loss_at(T))  # noqa: E731
     else:
