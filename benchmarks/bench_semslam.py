@@ -5,8 +5,10 @@ draws a new batch of patches from the frames of a synthetic scene, so nothing is
 sampling (patches, rays and sample depths), grid lookup (the multi-scale planes and the shape tokens), attention
 (the fusion), decoding (the heads), rendering (densities, weights, compositing and the losses), backward and the
 optimiser step. The figures are medians over ITERATIONS iterations after WARMUP, with the load average beside
-them; the goal of the field issue is a whole iteration under 100 ms on the CPU. Also timed: an iteration at
-SNI-SLAM's 4000 pixels, and the rendering of one 160x120 view without depth.
+them; the goal of the field issue is a whole iteration under 100 ms on the CPU. Timed at the fitting sizes
+(mapper.patches rays with mapper.sampling's samples, train.py experiment=semslam), at the online mapping sizes
+(mapper.mapping, evaluate.py task=semslam), and at SNI-SLAM's 4000 pixels with its 32 + 8 samples; also the
+rendering of one 160x120 view without depth.
 """
 
 from __future__ import annotations
@@ -18,6 +20,14 @@ import time
 import torch
 
 WARMUP, ITERATIONS = 3, 15
+
+
+def mapper_config():
+    from pathlib import Path
+
+    from omegaconf import OmegaConf
+
+    return OmegaConf.load(Path(__file__).resolve().parents[1] / "configs" / "mapper" / "default.yaml")
 
 
 def run() -> dict:
@@ -39,12 +49,16 @@ def run() -> dict:
         p = source(f)
         views.append(resized_view(FieldView(f.rgb, f.depth[0], p.probs, p.labelled, f.intrinsics.K, f.T_wc,
                                             truth=f.label), 120, 160))
+    m = mapper_config()
     field = SemanticField([0.0, 0.0, 0.0], [6.0, 5.0, 3.0], 21)
-    sampling, weights = Sampling(), LossWeights()
+    sampling, weights = Sampling(**m.sampling), LossWeights()
+    fit_patches, map_patches, patch = int(m.patches), int(m.mapping.patches), int(m.patch_size)
+    online = Sampling(**{**m.sampling, "stratified": m.mapping.stratified, "surface": m.mapping.surface})
+    sni = Sampling(**{**m.sampling, "stratified": 32, "surface": 8})
     optimizer = make_optimizer(field, 0.01, 0.001)
     generator = torch.Generator().manual_seed(0)
 
-    def iteration(patches: int) -> dict[str, float]:
+    def iteration(patches: int, sampling: Sampling) -> dict[str, float]:
         times, t = {}, time.perf_counter()
 
         def lap(name):
@@ -53,14 +67,14 @@ def run() -> dict:
             times[name] = times.get(name, 0.0) + (now - t) * 1000
             t = now
 
-        batch = sample_patches(views, patches, 8, generator)
+        batch = sample_patches(views, patches, patch, generator)
         near, far = box_range(batch.origins, batch.dirs, field.lo, field.hi, sampling.near)
         ts = ray_samples(near, torch.maximum(far, near + 1e-3), batch.depth, sampling.stratified, sampling.surface,
                          sampling.band, generator)
         R, S = ts.shape
         points = (batch.origins[:, None] + ts[..., None] * batch.dirs[:, None]).reshape(-1, 3)
         lap("sampling")
-        tokens = (field.geo(points), field.rgb(points), field.sem(points), field.shape(normalise(points, field.lo, field.hi)))
+        tokens = (*field.grid_tokens(points), field.shape(normalise(points, field.lo, field.hi)))
         lap("grid_lookup")
         g = field.fusion(*tokens)
         lap("attention")
@@ -81,25 +95,34 @@ def run() -> dict:
         times["total"] = sum(times.values())
         return times
 
-    def medians(patches: int) -> dict[str, float]:
-        runs = [iteration(patches) for _ in range(WARMUP + ITERATIONS)][WARMUP:]
+    def medians(patches: int, sampling: Sampling) -> dict[str, float]:
+        runs = [iteration(patches, sampling) for _ in range(WARMUP + ITERATIONS)][WARMUP:]
         return {k: round(statistics.median(r[k] for r in runs), 1) for k in runs[0]}
 
     load_before = os.getloadavg()
-    default = medians(16)  # 16 patches of 8x8 = 1024 rays (mapper.patches)
-    sni = medians(63)  # 63 patches of 8x8 = 4032 rays (SNI-SLAM's 4000 pixels)
+    default = medians(fit_patches, sampling)  # mapper.patches patches of patch_size^2 rays
+    mapping = medians(map_patches, online)  # the online loop's mapping (mapper.mapping)
+    sni_patches = round(4000 / patch ** 2)
+    sni_ms = medians(sni_patches, sni)  # SNI-SLAM's 4000 pixels, 32 + 8 samples
     view = views[1]
     t0 = time.perf_counter()
     render_view(field, view.K, view.T_wc, 120, 160, sampling)
     render_ms = (time.perf_counter() - t0) * 1000
     load_after = os.getloadavg()
     params = sum(p.numel() for p in field.parameters())
-    summary = [f"mapping iteration, 1024 rays x {sampling.stratified + sampling.surface} samples: median "
-               f"{default['total']:.0f} ms (goal 100 ms; {default['total'] / 100:.1f}x over) - " +
-               ", ".join(f"{k} {v:.0f}" for k, v in default.items() if k != "total"),
-               f"at SNI-SLAM's 4000 pixels: {sni['total']:.0f} ms;  one 160x120 view rendered without depth: "
-               f"{render_ms / 1000:.1f} s;  field {params / 1e6:.2f} M parameters (the paper's Table 3: 8.2 M)",
+    def line(name: str, rays: int, s: Sampling, ms: dict[str, float]) -> str:
+        return (f"{name}, {rays} rays x {s.stratified + s.surface} samples: median {ms['total']:.0f} ms (goal 100 ms: "
+                f"{ms['total'] / 100:.2f}x) - " + ", ".join(f"{k} {v:.0f}" for k, v in ms.items() if k != "total"))
+
+    rays = patch * patch
+    summary = [line("fitting iteration (experiment=semslam)", fit_patches * rays, sampling, default),
+               line("online mapping iteration (task=semslam)", map_patches * rays, online, mapping),
+               f"at SNI-SLAM's 4000 pixels and 32 + 8 samples: {sni_ms['total']:.0f} ms;  one 160x120 view rendered "
+               f"without depth: {render_ms / 1000:.1f} s;  field {params / 1e6:.2f} M parameters (the paper's Table 3: 8.2 M)",
                f"load average {load_before[0]:.2f} -> {load_after[0]:.2f}, torch threads {torch.get_num_threads()}"]
-    return {"rays_default": 1024, "ms_default": default, "rays_sni_slam": 4032, "ms_sni_slam": sni,
+    return {"rays_default": fit_patches * rays, "samples_default": sampling.stratified + sampling.surface,
+            "ms_default": default, "rays_mapping": map_patches * rays,
+            "samples_mapping": online.stratified + online.surface, "ms_mapping": mapping,
+            "rays_sni_slam": sni_patches * rays, "ms_sni_slam": sni_ms,
             "render_view_160x120_ms": round(render_ms, 1), "params": params, "goal_ms": 100,
             "load_average": [round(load_before[0], 2), round(load_after[0], 2)], "summary": summary}

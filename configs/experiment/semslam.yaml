@@ -27,8 +27,8 @@ datamodule: null
 module: null
 device: cpu
 trainer:
-  max_steps: 400         # ours: mapping iterations on the CPU (SNI-SLAM: 1000 on the first frame, 15 per keyframe)
-  val_check_interval: 200
+  max_steps: 1200        # ours: mapping iterations on the CPU (SNI-SLAM: 1000 on the first frame, 15 per keyframe)
+  val_check_interval: 600
   check_val_every_n_epoch: null
   num_sanity_val_steps: 0
   log_every_n_steps: 10

@@ -20,7 +20,8 @@ field:
   grid: ${mapper.grid}
   fusion: ${mapper.fusion}
 sampling:
-  stratified: 32         # SNI-SLAM: 32 stratified samples per ray
+  stratified: 16         # ours (SNI-SLAM: 32 stratified samples per ray); with 512 rays an iteration takes ~100 ms
+                         # here, and 1200 of them fit a better field than 400 of 1024 rays x 32 + 8 in less time
   surface: 8             # SNI-SLAM: 8 near-surface samples
   band: 0.06             # ours: near-surface samples within +- the truncation of the observed depth
   coarse: 48             # ours: samples that find the surface when a view is rendered without depth
@@ -30,7 +31,7 @@ loss:
   ssim_sem: 0.2          # ours: lambda_sem, the same for the semantic loss
   ce_sem: 1.0            # ours: weight of the cross-entropy inside the semantic loss
   sdf: 1.0               # SNI-SLAM's SDF and free-space terms (ours to keep: 0 = the paper's four losses alone)
-patches: 16              # ours: 16 patches of 8x8 = 1024 pixels per iteration (SNI-SLAM maps 4000 on a GPU)
+patches: 8               # ours: 8 patches of 8x8 = 512 pixels per iteration (SNI-SLAM maps 4000 on a GPU)
 patch_size: 8            # ours: pixels per patch side (SSIM needs patches, not single pixels)
 grid_lr: 0.01            # ours: Adam rate of the feature planes
 network_lr: 0.001        # ours: Adam rate of the decoders, attention and shape MLP
@@ -43,7 +44,7 @@ min_opacity: 0.5         # rendered pixels less opaque show nothing
 log_images: 2            # held-out views shown as TensorBoard panels
 mesh_resolution: 0.04    # metres: marching-cubes grid of DIR/mesh.ply
 # Online tracking and mapping (evaluate.py task=semslam; the paper's section 3.4)
-online_margin: 1.0       # ours: metres around the first frame's box when mapper.bounds is null (a live system
+online_margin: 2.0       # ours: metres around the first frame's box when mapper.bounds is null (a live system
                          # knows only its first view; depth beyond the box cannot be mapped)
 tracking:                # poses=semslam: each new frame's pose, the field frozen
   mode: surface          # ours: surface (the losses at the observed surface points, one query per pixel) | render (the paper: rendered losses)
@@ -55,6 +56,9 @@ tracking:                # poses=semslam: each new frame's pose, the field froze
   lr_rotation: 0.005     # ours (SNI-SLAM: 0.001)
   stratified: 8          # ours: fewer samples along the ray than mapping (SNI-SLAM tracks with its 32 + 8)
   surface: 8             # SNI-SLAM: near-surface samples
+  velocity_window: 4     # ours: the constant-velocity guess is the mean motion per frame over the last 4 good frames
+                         # (measured: with the last step alone, 1 cm of tracking noise becomes a 2 cm guess error and
+                         # the track is lost by frame 17 of the synthetic room; over 4 it holds)
   rgb_scale: 0.1         # ours: tracking weighs the loss terms as mapping (mapper.weights) times these: measured on
   sem_scale: 0.25        # a field mapped with known poses, colour and semantics at full weight pull the tracked
   depth_scale: 2.5       # pose 1-2 cm off the truth, depth alone 0.3-0.6 cm (the CPU field's colour is blurred)

@@ -24,7 +24,7 @@ FIELD = ["mapper.image_size=[30,40]", "mapper.field.geo_resolutions=[0.32,0.12]"
          "mapper.mesh_resolution=0.1", "mapper.mapping.first_iterations=20", "mapper.mapping.iterations=3",
          "mapper.mapping.patches=4", "mapper.mapping.stratified=8", "mapper.mapping.surface=4",
          "mapper.mapping.window=3", "mapper.tracking.iterations=6", "mapper.tracking.pixels=300",
-         "task.progress=false"]
+         "mapper.online_margin=1.0", "task.progress=false"]
 SMALL = [SYNTHETIC_OVERRIDE, f"task.scene={SCENE}", "task.frames=9", *FIELD]
 REPORT_KEYS = ("miou", "per_class_iou", "input_miou", "depth_l1", "psnr", "ate_rmse", "tracking_failures", "fps",
                "params", "peak_memory_mb", "frames")
