@@ -59,6 +59,7 @@ tracking:                # poses=semslam: each new frame's pose, the field froze
   velocity_window: 4     # ours: the constant-velocity guess is the mean motion per frame over the last 4 good frames
                          # (measured: with the last step alone, 1 cm of tracking noise becomes a 2 cm guess error and
                          # the track is lost by frame 17 of the synthetic room; over 4 it holds)
+  min_inside: 0.25       # ours: a frame with under this share of its observed points inside the field's box fails
   rgb_scale: 0.1         # ours: tracking weighs the loss terms as mapping (mapper.weights) times these: measured on
   sem_scale: 0.25        # a field mapped with known poses, colour and semantics at full weight pull the tracked
   depth_scale: 2.5       # pose 1-2 cm off the truth, depth alone 0.3-0.6 cm (the CPU field's colour is blurred)

@@ -103,6 +103,7 @@ MAPPER = {
     "tracking.surface": integer(0), "tracking.max_loss_ratio": positive, "tracking.max_loss_growth": number(above=1), "tracking.rgb_scale": nonnegative,
     "tracking.sem_scale": nonnegative, "tracking.depth_scale": nonnegative, "tracking.max_translation": positive,
     "tracking.max_rotation_deg": number(above=0, hi=180),
+    "tracking.velocity_window": count, "tracking.min_inside": fraction,
     "mapping.first_iterations": count, "mapping.iterations": integer(0), "mapping.every": count,
     "mapping.window": count, "mapping.keyframe_every": count, "mapping.selection": choice("recent", "random"),
     "mapping.patches": count, "mapping.stratified": count, "mapping.surface": integer(0), "mapping.patch_size": integer(3, note="pixels per patch side (SSIM needs at least 3)"),
