@@ -30,7 +30,7 @@ class Sampling:
 def step_losses(field: SemanticField, batch: RayBatch, sampling: Sampling, weights: LossWeights,
                 generator: torch.Generator | None = None) -> dict[str, Tensor]:
     """Render the batch's rays at jittered samples and return the loss terms (see losses.loss_terms). Rays whose
-    observed surface lies beyond the field's box take no part in the colour, semantic and depth terms."""
+    observed surface lies beyond the field's box take no part in the colour, semantic, depth and feature terms."""
     near, far = box_range(batch.origins, batch.dirs, field.lo, field.hi, sampling.near)
     far = torch.maximum(far, near + 1e-3)
     outside = batch.depth > far  # the observed surface lies beyond the box: the field cannot hold it
