@@ -530,19 +530,20 @@ def test_grouped_grid_lookup_equals_each_grid_alone():
     assert torch.allclose(dense.grid_tokens(points)[2], dense.sem(points), atol=1e-6)
 
 
-def test_a_frozen_fields_stacked_planes_follow_its_updates():
+
+def test_lookups_follow_the_optimisers_updates():
+    # fused Adam changes the planes in place without bumping their version: nothing may cache them across steps
+    from semmap.neural.optimise import make_optimizer
+
     torch.manual_seed(0)
     field = small_field()
     points = torch.rand(50, 3)
-    for p in field.parameters():
-        p.requires_grad_(False)
-    before = field.grid_tokens(points)[1].clone()
-    assert torch.equal(field.grid_tokens(points)[1], before)  # the kept stack gives the same values
-    field.rgb.scales[0].data.add_(1.0)  # an in-place update (as an optimiser step) must show
-    after = field.grid_tokens(points)[1]
-    assert torch.allclose(after, field.rgb(points), atol=1e-6)
-    assert not torch.allclose(after, before)
-    other = small_field()  # another field's planes are never taken for these
-    for p in other.parameters():
-        p.requires_grad_(False)
-    assert torch.allclose(other.grid_tokens(points)[2], other.sem(points), atol=1e-6)
+    optimizer = make_optimizer(field, 0.1, 0.01)
+    with torch.no_grad():
+        before = field.grid_tokens(points)[1].clone()
+    field.grid_tokens(points)[1].square().sum().backward()
+    optimizer.step()
+    with torch.no_grad():
+        after = field.grid_tokens(points)[1]
+        assert torch.allclose(after, field.rgb(points), atol=1e-6)
+        assert not torch.allclose(after, before)

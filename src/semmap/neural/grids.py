@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import weakref
 
 import torch
 import torch.nn.functional as F
@@ -40,29 +39,11 @@ def sample_plane_sets(plane_sets: list[Tensor], x: Tensor) -> list[Tensor]:
     the work by plane: nine or six planes keep two threads busier than three)."""
     n = len(plane_sets)
     coords = torch.stack([x[:, [0, 1]], x[:, [0, 2]], x[:, [1, 2]]])[:, :, None, :]  # (3,N,1,2)
-    planes = stacked_planes(plane_sets) if n > 1 else plane_sets[0]
+    planes = torch.cat(plane_sets) if n > 1 else plane_sets[0]
     out = F.grid_sample(planes, coords.repeat(n, 1, 1, 1).to(planes.dtype), mode="bilinear", padding_mode="border",
                         align_corners=True)  # (3n,C,N,1)
     summed = out[..., 0].reshape(n, 3, *out.shape[1:3]).sum(dim=1)  # (n,C,N)
     return [part.T for part in summed]
-
-
-_STACKED: dict[tuple, tuple[list, Tensor]] = {}
-
-
-def stacked_planes(plane_sets: list[Tensor]) -> Tensor:
-    """torch.cat(plane_sets); kept while no gradient is asked and the planes are unchanged (tracking queries a
-    frozen field thirty times a frame: copying the planes each time cost more than the lookups)."""
-    if torch.is_grad_enabled() and any(p.requires_grad for p in plane_sets):
-        return torch.cat(plane_sets)
-    key = tuple((id(p), p._version, p.data_ptr()) for p in plane_sets)
-    entry = _STACKED.get(key)
-    if entry is None or any(ref() is not p for ref, p in zip(entry[0], plane_sets)):  # the very tensors, unchanged
-        if len(_STACKED) >= 4:  # a few entries: the groups of the field being tracked
-            _STACKED.clear()
-        entry = ([weakref.ref(p) for p in plane_sets], torch.cat(plane_sets).detach())
-        _STACKED[key] = entry
-    return entry[1]
 
 
 def grouped_lookup(grids: list["FeatureGrid"], points_w: Tensor) -> list[Tensor]:
