@@ -48,6 +48,7 @@ online_margin: 2.0       # ours: metres around the first frame's box when mapper
                          # knows only its first view; depth beyond the box cannot be mapped)
 tracking:                # poses=semslam: each new frame's pose, the field frozen
   mode: surface          # ours: surface (the losses at the observed surface points, one query per pixel) | render (the paper: rendered losses)
+  optimizer: adam        # adam (SNI-SLAM) | gauss_newton (mode surface: damped Gauss-Newton on the same loss)
   iterations: 30         # ours (SNI-SLAM: 8)
   pixels: 768            # ours (SNI-SLAM: 2000 pixels)
   patches: 4             # mode render: 4 patches of 8x8 = 256 pixels (ours)
@@ -66,6 +67,9 @@ tracking:                # poses=semslam: each new frame's pose, the field froze
   max_loss_ratio: 1.05   # ours: a frame fails when its loss at the tracked pose exceeds 1.05x that at the guess
   max_translation: 0.1   # ours: ... or the pose moves more than 10 cm ...
   max_rotation_deg: 10.0 # ours: ... or 10 degrees from the constant-velocity guess ...
+  gradient_step: 0.01    # ours: metres of the central differences of optimizer gauss_newton
+  prior_translation: 0.0 # ours: gauss_newton's motion prior around the guess, standard deviation in metres (0: none)
+  prior_rotation_deg: 0.0
   max_loss_growth: 1.5   # ours: ... or its loss is over 1.5x the median of the last ten good frames (the map is lost)
 mapping:
   first_iterations: 100  # ours (SNI-SLAM: 1000 on the first frame)

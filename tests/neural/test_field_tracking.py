@@ -16,8 +16,9 @@ from semmap.neural.field import SemanticField
 from semmap.neural.losses import LossWeights
 from semmap.neural.online import FrameRecord, MappingSettings, OnlineSLAM, select_window
 from semmap.neural.optimise import Sampling, fit_views, make_optimizer
-from semmap.neural.tracking import (TrackingSettings, constant_velocity, inside_box, pose_change, se3_update,
-                                    surface_points, track_view)
+from semmap.neural.gauss_newton import linearise
+from semmap.neural.tracking import (TrackingSettings, constant_velocity, frozen, inside_box, pose_change, se3_update,
+                                    surface_loss, surface_points, track_view)
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 SIZE = (60, 80)
@@ -49,13 +50,14 @@ def field_and_views(synthetic):
     return field.eval(), views
 
 
-@pytest.mark.parametrize("frame", [3, 10])
-def test_a_planted_offset_is_recovered(field_and_views, frame):
+@pytest.mark.parametrize("frame,optimizer", [(3, "adam"), (10, "adam"), (3, "gauss_newton"), (10, "gauss_newton")])
+def test_a_planted_offset_is_recovered(field_and_views, frame, optimizer):
     field, views = field_and_views
     view = views[frame]
     guess = view.T_wc @ offset([0.03, -0.02, 0.01], 2.0)
     before_m, before_deg = pose_change(guess, view.T_wc)
-    settings = TrackingSettings(iterations=60, pixels=1500, lr_translation=0.01, lr_rotation=0.005)
+    settings = TrackingSettings(optimizer=optimizer, iterations=60 if optimizer == "adam" else 10, pixels=1500,
+                                lr_translation=0.01, lr_rotation=0.005)
     result = track_view(field, view, guess, settings, LossWeights(), SAMPLING, torch.Generator().manual_seed(1))
     after_m, after_deg = pose_change(result.T_wc, view.T_wc)
     assert not result.failed, result.reason
@@ -63,6 +65,25 @@ def test_a_planted_offset_is_recovered(field_and_views, frame):
     assert before_m > 0.035 and before_deg > 1.9
     assert after_m < 0.4 * before_m and after_m < 0.015, (before_m, after_m)
     assert after_deg < 0.5 * before_deg, (before_deg, after_deg)
+
+
+def test_the_gauss_newton_gradient_is_the_surface_losss_gradient_in_the_pose(field_and_views):
+    """g of the reweighted system is the gradient of surface_loss in the pose update (central differences of the
+    field against autograd through it), so the solver's signs and frames are those of the loss it reports."""
+    field, views = field_and_views
+    view = views[4]
+    weights = LossWeights(rgb=0.3, sem=0.2, depth=1.0)
+    obs = surface_points(view, 1500, torch.Generator().manual_seed(3))
+    T = view.T_wc @ offset([0.01, 0.005, -0.01], 1.0)
+    xi = torch.zeros(6, requires_grad=True)
+    with frozen(field):
+        surface_loss(field, obs, se3_update(T, xi[:3], xi[3:]), weights).backward()
+    system = linearise(field, obs, T, weights, step=0.002, delta=1e-6)  # delta -> 0: surface_loss itself
+    assert system.cost == pytest.approx(float(surface_loss(field, obs, T, weights)), rel=1e-4)
+    cosine = torch.nn.functional.cosine_similarity(system.g.float(), xi.grad, dim=0)
+    assert cosine > 0.98, (system.g, xi.grad)
+    assert float(system.g.norm()) == pytest.approx(float(xi.grad.norm()), rel=0.15)
+    assert torch.linalg.eigvalsh(system.H).min() >= -1e-9  # a Gauss-Newton system is positive semi-definite
 
 
 def test_the_paper_mode_rendered_losses_also_move_the_pose_towards_the_truth(field_and_views):
@@ -160,3 +181,64 @@ def test_keyframe_windows():
     assert select_window(frames, 0, "recent", generator) == []
     with pytest.raises(ValueError, match="recent, random"):
         select_window(frames, 2, "nearest", generator)
+
+
+class PlaneField(torch.nn.Module):
+    """An analytic field: the plane z = 1 (signed distance z - 1), its colour a ramp along x, no classes."""
+
+    truncation = 0.06
+
+    def forward(self, points):
+        ramp = (0.5 + 0.3 * torch.sin(4.0 * points[:, 0]))[:, None].expand(-1, 3)
+        return {"sdf": points[:, 2] - 1.0, "rgb": ramp, "sem": torch.zeros(points.shape[0], 2)}
+
+
+def plane_observation(T_true):
+    from semmap.neural.tracking import SurfacePoints
+
+    u, v = torch.meshgrid(torch.linspace(-0.5, 0.5, 30), torch.linspace(-0.4, 0.4, 24), indexing="ij")
+    depth = 1.0 - float(T_true[2, 3])
+    points = torch.stack([u.reshape(-1) * depth, v.reshape(-1) * depth, torch.full((u.numel(),), depth)], dim=1)
+    world = points @ T_true[:3, :3].T + T_true[:3, 3]
+    rgb = PlaneField()(world)["rgb"]
+    n = points.shape[0]
+    return SurfacePoints(points, rgb, torch.zeros(n, dtype=torch.int64), torch.zeros(n, dtype=torch.bool))
+
+
+def test_gauss_newton_on_a_plane_recovers_what_the_view_constrains_and_keeps_the_rest():
+    """The plane fixes depth and, through its colour ramp, x; nothing fixes y: the solver recovers x and z to a
+    fifth of a millimetre and leaves y where the guess put it (Adam's steps of the rate's size would not). A motion
+    prior of 10 cm holds x, which only the weak colour term constrains, and still lets depth pull z in."""
+    from semmap.neural.gauss_newton import prior_precision, track_gauss_newton
+
+    T_true = torch.eye(4)
+    T_true[:3, 3] = torch.tensor([0.1, -0.05, 0.2])
+    obs = plane_observation(T_true)
+    guess = T_true @ offset([0.02, 0.01, 0.015], 0.0)
+    weights = LossWeights(rgb=0.3, sem=0.0, depth=1.0)
+    T, accepted = track_gauss_newton(PlaneField(), obs, guess, weights, 12, step=0.005)
+    error = (invert(T_true) @ T)[:3, 3]
+    assert accepted >= 2
+    assert abs(float(error[0])) < 2e-4 and abs(float(error[2])) < 2e-4, error
+    assert abs(float(error[1]) - 0.01) < 1e-4, error
+    T, _ = track_gauss_newton(PlaneField(), obs, guess, weights, 12, step=0.005, precision=prior_precision(0.1, 5.0))
+    error = (invert(T_true) @ T)[:3, 3]
+    assert float(error[0]) > 0.018 and abs(float(error[1]) - 0.01) < 1e-4, error
+    assert abs(float(error[2])) < 1e-3, error
+
+
+def test_the_motion_prior_is_a_gaussian_on_the_pose_around_the_guess():
+    from semmap.neural.gauss_newton import Linearised, prior_precision, with_prior
+
+    precision = prior_precision(0.05, 2.0)
+    assert precision[:3].tolist() == pytest.approx([400.0] * 3)
+    assert precision[3:].tolist() == pytest.approx([1 / math.radians(2.0) ** 2] * 3)
+    assert prior_precision(0.0, 0.0).tolist() == [0.0] * 6
+    empty = Linearised(0.0, torch.zeros(6, 6, dtype=torch.float64), torch.zeros(6, dtype=torch.float64))
+    guess = offset([0.3, 0.1, -0.2], 20.0)
+    at_guess = with_prior(empty, guess, guess, precision)
+    assert at_guess.cost == pytest.approx(0.0, abs=1e-12) and at_guess.g.abs().max() < 1e-9
+    assert torch.allclose(at_guess.H, torch.diag(precision))
+    moved = with_prior(empty, guess @ offset([0.02, 0.0, 0.0], 0.0), guess, precision)
+    assert moved.cost == pytest.approx(0.5 * 400.0 * 0.02 ** 2, rel=1e-6)
+    assert moved.g.tolist() == pytest.approx([400.0 * 0.02, 0, 0, 0, 0, 0], abs=1e-5)  # float32 poses

@@ -13,12 +13,14 @@ from torch import Tensor
 from semmap.geometry.se3 import invert, rotation_angle
 from semmap.neural.batch import FieldView, RayBatch, sample_patches
 from semmap.neural.field import SemanticField
+from semmap.neural.gauss_newton import prior_precision, track_gauss_newton
 from semmap.neural.losses import LossWeights
 from semmap.neural.optimise import Sampling, step_losses
 from semmap.utils.probabilities import predicted_labels
 
 
 MODES = ("surface", "render")
+OPTIMIZERS = ("adam", "gauss_newton")
 
 
 @dataclass(frozen=True)
@@ -35,9 +37,13 @@ class TrackingSettings:
     class boundaries are blurred by a centimetre or two, and at mapping weights they pull the pose off the truth.
     Observed points outside the field's box are left out; a frame with fewer than `min_inside` of its points inside
     fails. The online loop's guess is the mean motion per frame over the last `velocity_window` good frames (1: the last
-    step alone). The defaults here are SNI-SLAM's where it gives one; configs/mapper/default.yaml holds ours for the CPU."""
+    step alone). optimizer 'gauss_newton' (mode surface only) minimises the same surface loss by damped Gauss-Newton
+    steps (gauss_newton.py; `iterations` field queries, spatial gradients by central differences of
+    `gradient_step` metres) instead of Adam, with a Gaussian motion prior of standard deviations `prior_translation`
+    metres and `prior_rotation_deg` degrees around the guess (0: none). The defaults here are SNI-SLAM's where it gives one; configs/mapper/default.yaml holds ours for the CPU."""
 
     mode: str = "surface"
+    optimizer: str = "adam"
     iterations: int = 8
     pixels: int = 2000
     patches: int = 4
@@ -55,6 +61,9 @@ class TrackingSettings:
     max_loss_growth: float = 1.5
     max_translation: float = 0.1
     max_rotation_deg: float = 10.0
+    gradient_step: float = 0.01
+    prior_translation: float = 0.0
+    prior_rotation_deg: float = 0.0
 
 
 @dataclass
@@ -178,15 +187,19 @@ def track_view(field: SemanticField, view: FieldView, T_guess: Tensor, settings:
     Raises FloatingPointError when the loss is not finite (the caller names the frame)."""
     if settings.mode not in MODES:
         raise ValueError(f"tracking mode must be one of {', '.join(MODES)}, got {settings.mode!r}")
+    if settings.optimizer not in OPTIMIZERS:
+        raise ValueError(f"tracking optimizer must be one of {', '.join(OPTIMIZERS)}, got {settings.optimizer!r}")
+    if settings.optimizer == "gauss_newton" and settings.mode != "surface":
+        raise ValueError("tracking optimizer 'gauss_newton' needs tracking mode 'surface'")
     T_guess = T_guess.to(torch.float32)
     weights = replace(weights, rgb=weights.rgb * settings.rgb_scale, sem=weights.sem * settings.sem_scale,
                       depth=weights.depth * settings.depth_scale)
     rho = torch.zeros(3, requires_grad=True)
     phi = torch.zeros(3, requires_grad=True)
-    optimizer = torch.optim.Adam([{"params": [rho], "lr": settings.lr_translation},
+    adam = torch.optim.Adam([{"params": [rho], "lr": settings.lr_translation},
                                   {"params": [phi], "lr": settings.lr_rotation}])
     steps = max(settings.iterations, 1)
-    schedule = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda k: 0.1 + 0.45 * (1 + math.cos(math.pi * k / steps)))
+    schedule = torch.optim.lr_scheduler.LambdaLR(adam, lambda k: 0.1 + 0.45 * (1 + math.cos(math.pi * k / steps)))
     if settings.mode == "surface":
         drawn = surface_points(view, settings.pixels, generator)
         obs = inside_box(drawn, T_guess, field.lo, field.hi)
@@ -215,16 +228,20 @@ def track_view(field: SemanticField, view: FieldView, T_guess: Tensor, settings:
             loss_guess = check_loss(T_guess)
         if not math.isfinite(loss_guess):
             raise FloatingPointError("the tracking loss at the pose guess is not finite")
-        for _ in range(settings.iterations):
+        if settings.optimizer == "gauss_newton":
+            precision = prior_precision(settings.prior_translation, settings.prior_rotation_deg)
+            T_solved, _ = track_gauss_newton(field, obs, T_guess, weights, settings.iterations, settings.gradient_step,
+                                             precision=precision if bool(precision.any()) else None)
+        for _ in range(settings.iterations if settings.optimizer == "adam" else 0):
             total = loss_at(se3_update(T_guess, rho, phi))
             if not bool(torch.isfinite(total)):
                 raise FloatingPointError("the tracking loss became non-finite")
-            optimizer.zero_grad(set_to_none=True)
+            adam.zero_grad(set_to_none=True)
             total.backward()
-            optimizer.step()
+            adam.step()
             schedule.step()
         with torch.no_grad():
-            T = se3_update(T_guess, rho, phi)
+            T = se3_update(T_guess, rho, phi) if settings.optimizer == "adam" else T_solved
             loss_tracked = check_loss(T)
     moved_m, moved_deg = pose_change(T_guess, T)
     reason = ""
