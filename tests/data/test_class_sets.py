@@ -166,7 +166,7 @@ def test_pspnet_trains_on_ade20k_classes_and_exports_a_channel_per_class(tmp_pat
 
     onnx = tmp_path / "onnx"
     result = run_main("evaluate.py", ["task=export_onnx", f"ckpt_path={ckpt}", "data=frames",
-                                      f"data.root={seven_scenes.root}", "task.frames=1",
+                                      f"data.root={seven_scenes.root}", "data.image_size=[60,80]", "task.frames=1",
                                       "task.random_shapes=[[1,64,80]]", "task.trace_size=[64,80]",
                                       "task.max_abs_diff=3e-4", f"output_dir={onnx}"])
     assert result.code == 0, result.stderr[-3000:]

@@ -1,6 +1,4 @@
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -12,7 +10,8 @@ from semmap.formats.trajectory import read_trajectory, read_tum, write_tum
 from semmap.geometry.se3 import make_transform, quat_to_matrix
 from semmap.types import Trajectory
 
-from conftest import REPO, shared_path
+from conftest import shared_path
+from helpers import run_main
 
 PAIRS = [("fr2_desk_ORB.txt", "fr2_desk_groundtruth.txt", "se3"),
          ("fr2_desk_ORB_kf_mono.txt", "fr2_desk_groundtruth.txt", "sim3"),
@@ -140,10 +139,9 @@ def test_rpe_delta_matches_evo():
 def test_task_trajectory_command_prints_the_evo_figure(tmp_path):
     folder = shared_path("evo_tum_trajectories", "test", "data")
     out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, str(REPO / "evaluate.py"), "task=trajectory",
-                           f"est={folder / 'fr2_desk_ORB.txt'}", f"ref={folder / 'fr2_desk_groundtruth.txt'}",
-                           "align=se3", f"output_dir={out}"], capture_output=True, text=True, cwd=REPO)
-    assert proc.returncode == 0, proc.stderr
+    proc = run_main("evaluate.py", ["task=trajectory", f"est={folder / 'fr2_desk_ORB.txt'}",
+                                    f"ref={folder / 'fr2_desk_groundtruth.txt'}", "align=se3", f"output_dir={out}"])
+    assert proc.code == 0, proc.stderr
     result = [line for line in proc.stdout.splitlines() if not line.startswith("[")]  # not the log's lines
     assert result[0].startswith("alignment: se3")
     assert "rmse 0.008119" in proc.stdout
@@ -165,9 +163,8 @@ def test_task_trajectory_bad_file_is_one_line_error(tmp_path):
     bad.write_text("0 0 0 0 0 0 0 1\n1 0 0 0 0 0 0\n")
     ref = tmp_path / "ref.txt"
     write_tum(ref, make_ref())
-    proc = subprocess.run([sys.executable, str(REPO / "evaluate.py"), "task=trajectory", f"est={bad}", f"ref={ref}",
-                           f"output_dir={tmp_path / 'run'}"], capture_output=True, text=True, cwd=REPO)
-    assert proc.returncode == 2
+    proc = run_main("evaluate.py", ["task=trajectory", f"est={bad}", f"ref={ref}", f"output_dir={tmp_path / 'run'}"])
+    assert proc.code == 2
     assert proc.stderr.strip().splitlines()[-1] == f"error: {bad}: line 2: expected 8 numbers, found 7"
 
 

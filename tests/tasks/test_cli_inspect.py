@@ -10,17 +10,25 @@ import numpy as np
 import pytest
 
 from conftest import REPO, shared_path
+from helpers import EntryResult, run_main
 
 
 def evaluate(*overrides: str) -> subprocess.CompletedProcess:
+    """evaluate.py in a fresh process, as a user runs it."""
     return subprocess.run([sys.executable, str(REPO / "evaluate.py"), *overrides], cwd=REPO, capture_output=True,
                           text=True, timeout=300)
 
 
+def inspect(*overrides: str) -> EntryResult:
+    """evaluate.py task=inspect in this process (helpers.run_main): the same exit status, stdout and stderr, without
+    a fresh process importing torch and Lightning again for each run."""
+    return run_main("evaluate.py", ["task=inspect", *overrides])
+
+
 def test_inspect_real_frames(tmp_path):
     root = shared_path("7scenes_tsdf_fusion_python", "data")
-    run = evaluate("task=inspect", "data=frames", f"data.root={root}", "task.sheet_frames=3", f"output_dir={tmp_path}")
-    assert run.returncode == 0, run.stderr
+    run = inspect("data=frames", f"data.root={root}", "task.sheet_frames=3", f"output_dir={tmp_path}")
+    assert run.code == 0, run.stderr
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["scenes"] == 1 and report["frames"] == 50 and report["skipped"] == {}
     assert report["image_size"] == [480, 640]
@@ -39,8 +47,8 @@ def test_inspect_real_frames(tmp_path):
 
 
 def test_inspect_scannet_counts_skips_and_classes(tmp_path, scannet_root):
-    run = evaluate("task=inspect", "data=scannet", f"data.root={scannet_root}", f"output_dir={tmp_path}")
-    assert run.returncode == 0, run.stderr
+    run = inspect("data=scannet", f"data.root={scannet_root}", f"output_dir={tmp_path}")
+    assert run.code == 0, run.stderr
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["frames"] == 3 and report["skipped"] == {"invalid_pose": 1}
     assert sum(report["class_pixels"].values()) == 3 * 480 * 640
@@ -53,15 +61,15 @@ def test_inspect_counts_pixels_in_the_datas_own_class_set(tmp_path, scannet_root
     counted by the names of the set the labels are in."""
     runs = {}
     for name, overrides in (("scannet20", []), ("nyu40", ["classes=nyu40"])):
-        run = evaluate("task=inspect", "data=scannet", f"data.root={scannet_root}", *overrides,
+        run = inspect("data=scannet", f"data.root={scannet_root}", *overrides,
                        f"output_dir={tmp_path / name}")
-        assert run.returncode == 0, run.stderr
+        assert run.code == 0, run.stderr
         runs[name] = json.loads((tmp_path / name / "report.json").read_text())
     assert runs["nyu40"]["classes"] == "nyu40" and len(runs["nyu40"]["class_pixels"]) == 41
     assert sum(runs["nyu40"]["class_pixels"].values()) == sum(runs["scannet20"]["class_pixels"].values())
     assert runs["nyu40"]["class_pixels"]["wall"] == runs["scannet20"]["class_pixels"]["wall"]
-    run = evaluate("task=inspect", "data=ade20k", f"data.root={ade20k_root}", f"output_dir={tmp_path / 'ade'}")
-    assert run.returncode == 0, run.stderr
+    run = inspect("data=ade20k", f"data.root={ade20k_root}", f"output_dir={tmp_path / 'ade'}")
+    assert run.code == 0, run.stderr
     ade = json.loads((tmp_path / "ade" / "report.json").read_text())
     assert ade["classes"] == "ade20k" and len(ade["class_pixels"]) == 151 and "flag" in ade["class_pixels"]
     sizes = ade.get("image_sizes") or {"x".join(map(str, ade["image_size"])): ade["frames"]}
@@ -70,26 +78,31 @@ def test_inspect_counts_pixels_in_the_datas_own_class_set(tmp_path, scannet_root
 
 
 def test_inspect_selected_scenes(tmp_path, scannet_root):
-    run = evaluate("task=inspect", "data=scannet", f"data.root={scannet_root}", "data.scenes=[scene0000_00]",
+    run = inspect("data=scannet", f"data.root={scannet_root}", "data.scenes=[scene0000_00]",
                    f"output_dir={tmp_path}")
-    assert run.returncode == 0, run.stderr
+    assert run.code == 0, run.stderr
     assert json.loads((tmp_path / "report.json").read_text())["scene_names"] == ["scene0000_00"]
 
 
 @pytest.mark.parametrize(
-    "overrides, message",
+    "overrides, message, fresh_process",
     [
-        (["data=frames", "data.root=/no/such/folder"], "error: /no/such/folder: frames root not found"),
-        (["data=scannet"], "error: data.root must be set"),
+        # in this process: a fresh one spends ~10 s importing Lightning (the task's seeding) before the root check
+        (["data=frames", "data.root=/no/such/folder"], "error: /no/such/folder: frames root not found", False),
+        (["data=scannet"], "error: data.root must be set", True),
         (["data=frames", "data.every_n=0", f"data.root={shared_path('7scenes_tsdf_fusion_python', 'data')}"],
-         "error: data.every_n=0: must be an integer >= 1"),
-        (["no_such_key=1"], "Could not override 'no_such_key'"),
-        (["data=no_such_dataset"], "no_such_dataset"),
+         "error: data.every_n=0: must be an integer >= 1", True),
+        (["no_such_key=1"], "Could not override 'no_such_key'", True),
+        (["data=no_such_dataset"], "no_such_dataset", True),
     ],
 )
-def test_user_errors_exit_2_without_traceback(tmp_path, overrides, message):
-    run = evaluate("task=inspect", *overrides, f"output_dir={tmp_path / 'out'}")
-    assert run.returncode == 2, (run.stdout, run.stderr)
+def test_user_errors_exit_2_without_traceback(tmp_path, overrides, message, fresh_process):
+    if fresh_process:
+        ran = evaluate("task=inspect", *overrides, f"output_dir={tmp_path / 'out'}")
+        run = EntryResult(ran.returncode, ran.stdout, ran.stderr)
+    else:
+        run = inspect(*overrides, f"output_dir={tmp_path / 'out'}")
+    assert run.code == 2, (run.stdout, run.stderr)
     assert message in run.stderr
     assert "Traceback" not in run.stderr
     assert not (tmp_path / "out" / "report.json").exists()

@@ -12,6 +12,7 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from conftest import REPO, SYNTHETIC_OVERRIDE, TEST_SCENES
+from helpers import EntryResult, run_main
 from semmap.errors import ConfigError
 from semmap.refine import FastDenseCRF, PyDenseCRF, labels
 from semmap.refine.search import PARAMS, candidates, check_ranges
@@ -147,6 +148,11 @@ def evaluate(*overrides: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=600, env=env)
 
 
+def evaluate_here(*overrides: str) -> EntryResult:
+    """evaluate.py in this process (helpers.run_main; with one_torch_thread, as OMP_NUM_THREADS=1 above)."""
+    return run_main("evaluate.py", [*overrides, SYNTHETIC_OVERRIDE])
+
+
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory):
     from semmap.data.synthetic import SyntheticScenes
@@ -161,11 +167,11 @@ def checkpoint(tmp_path_factory):
 
 
 @pytest.mark.slow
-def test_crf_search_task_writes_trials_and_a_loadable_parameter_file(checkpoint, tmp_path):
+def test_crf_search_task_writes_trials_and_a_loadable_parameter_file(checkpoint, tmp_path, one_torch_thread):
     out = tmp_path / "search"
-    run = evaluate("task=crf_search", f"ckpt_path={checkpoint}", f"output_dir={out}", "crf.search.samples=2",
-                   "data.image_size=[96,128]", "crf.iterations=2", f"crf.search.save_to={tmp_path}/mine.yaml")
-    assert run.returncode == 0, run.stderr
+    run = evaluate_here("task=crf_search", f"ckpt_path={checkpoint}", f"output_dir={out}", "crf.search.samples=2",
+                        "data.image_size=[96,128]", "crf.iterations=2", f"crf.search.save_to={tmp_path}/mine.yaml")
+    assert run.code == 0, run.stderr
     report = json.loads((out / "report.json").read_text())
     trials = json.loads((out / "trials.json").read_text())
     assert len(trials) == 3 and trials[0]["start"] and report["best"] in trials
@@ -179,10 +185,10 @@ def test_crf_search_task_writes_trials_and_a_loadable_parameter_file(checkpoint,
 
 
 @pytest.mark.slow
-def test_crf_compare_task_report(checkpoint, tmp_path):
-    run = evaluate("task=crf_compare", f"ckpt_path={checkpoint}", f"output_dir={tmp_path}", "task.frames=2",
-                   "task.iterations=[3,1]", "data.image_size=[96,128]")  # I = 0 is added: the baseline
-    assert run.returncode == 0, run.stderr
+def test_crf_compare_task_report(checkpoint, tmp_path, one_torch_thread):
+    run = evaluate_here("task=crf_compare", f"ckpt_path={checkpoint}", f"output_dir={tmp_path}", "task.frames=2",
+                        "task.iterations=[3,1]", "data.image_size=[96,128]")  # I = 0 is added: the baseline
+    assert run.code == 0, run.stderr
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["iterations"] == [0, 1, 3] and set(report["agreement"]) == {"0", "1", "3"}
     assert set(report["ms"]) == set(report["acc_gain"]) == {"pydensecrf", "fast"}

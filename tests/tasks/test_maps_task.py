@@ -12,6 +12,7 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from conftest import REPO, SYNTHETIC_OVERRIDE, TEST_SCENES
+from helpers import run_main
 
 SCENE = "scene0000_00"
 SIZE = [240, 320]
@@ -125,13 +126,13 @@ def test_bayesian_fusion_beats_single_view_under_salt_and_pepper(scene, tmp_path
 def test_cli_report_with_orb_poses_and_multi_view(tmp_path):
     """The command of the issue, end to end, with every method: report.json keys, maps, pages and figures."""
     out = tmp_path / "run"
-    cmd = [sys.executable, "evaluate.py", "task=maps", "data=synthetic", SYNTHETIC_OVERRIDE, f"task.scenes=[{SCENE}]",
+    cmd = ["task=maps", "data=synthetic", SYNTHETIC_OVERRIDE, f"task.scenes=[{SCENE}]",
            f"data.image_size=[{SIZE[0]},{SIZE[1]}]", "poses=orb", "labels=gt_noisy", "labels.noise=salt_pepper", "labels.level=0.3",
            "map.methods=[single_view,multi_view,bayes,max]", "map.resolutions=[0.04,0.08]", "map.skip=2",
            "task.progress=false", "task.inference_eval_frames=4", "task.heldout_frames=4", "task.threads=1",
            f"output_dir={out}"]
-    result = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
-    assert result.returncode == 0, result.stderr[-2000:]
+    result = run_main("evaluate.py", cmd)  # as `python evaluate.py ...` runs it, in this process
+    assert result.code == 0, result.stderr[-2000:]
     report = json.loads((out / "report.json").read_text())
     assert set(report["methods"]) == {"single_view", "multi_view", "bayes_0.04", "bayes_0.08", "max_0.04", "max_0.08"}
     for key, block in report["methods"].items():
@@ -290,7 +291,7 @@ def test_maps_refuse_a_class_set_the_data_is_not_labelled_in(scene, tmp_path):
 
     with pytest.raises(ConfigError, match="is labelled in scannet20, so maps of nyu40 cannot be scored"):
         build(scene, tmp_path, "labels=gt", "poses=gt", "classes=nyu40", "map.methods=[single_view]")
-    result = subprocess.run([sys.executable, "evaluate.py", "task=maps", SYNTHETIC_OVERRIDE, "classes=ade20k",
-                             "labels=gt", f"output_dir={tmp_path / 'ade'}"], cwd=REPO, capture_output=True, text=True)
-    assert result.returncode == 2 and "Traceback" not in result.stderr
+    result = run_main("evaluate.py", ["task=maps", SYNTHETIC_OVERRIDE, "classes=ade20k", "labels=gt",
+                                      f"output_dir={tmp_path / 'ade'}"])
+    assert result.code == 2 and "Traceback" not in result.stderr
     assert "nyu40id column: classes=scannet20 (the 40 mapped to 20) or classes=nyu40, not classes=ade20k" in result.stderr

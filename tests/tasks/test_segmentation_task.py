@@ -13,7 +13,7 @@ from semmap.tasks.search import loguniform, summarize
 from semmap.tasks.segmentation import evaluate_frames, select_split
 
 from conftest import SYNTHETIC_OVERRIDE
-from helpers import Frames, compose_cfg, run_cli
+from helpers import Frames, compose_cfg, run_main
 
 
 @pytest.fixture(scope="module")
@@ -151,12 +151,12 @@ def test_search_summary_table_and_best_setting(tmp_path):
 @pytest.mark.slow
 def test_hparams_search_multirun_writes_the_summary(tmp_path, synthetic):
     out = tmp_path / "search"
-    result = run_cli("train.py", ["hparams_search=random_lr_wd", "search.trial=range(0,2)", SYNTHETIC_OVERRIDE,
+    result = run_main("train.py", ["hparams_search=random_lr_wd", "search.trial=range(0,2)", SYNTHETIC_OVERRIDE,
                                    "data.every_n=30",
                                   "data.image_size=[60,80]", "datamodule.crop_size=[48,48]", "datamodule.num_workers=0",
                                   "datamodule.batch_size=4", "trainer.max_steps=2", "trainer.val_check_interval=2",
                                   "trainer.enable_progress_bar=false", "task.test=false", f"output_dir={out}"])
-    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.code == 0, result.stderr[-3000:]
     summary = json.loads((out / "search_summary.json").read_text())
     assert [t["job"] for t in summary["trials"]] == [0, 1] and summary["best"] is not None
     lrs = [t["lr"] for t in summary["trials"]]
@@ -173,9 +173,9 @@ TINY_TRAINING = [SYNTHETIC_OVERRIDE, "data.every_n=30", "data.image_size=[60,80]
 @pytest.mark.slow
 def test_a_trial_with_a_user_error_fails_alone_and_the_sweep_goes_on(tmp_path, synthetic):
     out = tmp_path / "search"
-    result = run_cli("train.py", ["hparams_search=random_lr_wd", "search.trial=0", "datamodule.batch_size=4,0",
+    result = run_main("train.py", ["hparams_search=random_lr_wd", "search.trial=0", "datamodule.batch_size=4,0",
                                   *TINY_TRAINING[:5], *TINY_TRAINING[6:], f"output_dir={out}"])
-    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.code == 0, result.stderr[-3000:]
     assert "datamodule.batch_size=0" in result.stderr and "the sweep goes on" in result.stderr
     assert "Traceback" not in result.stderr
     summary = json.loads((out / "search_summary.json").read_text())
@@ -185,9 +185,9 @@ def test_a_trial_with_a_user_error_fails_alone_and_the_sweep_goes_on(tmp_path, s
     assert (out / "1" / "failed.txt").is_file() and not (out / "1" / "report.json").exists()
     # a sweep whose every job fails exits 2, naming where the reasons are
     none = tmp_path / "none"
-    result = run_cli("train.py", ["hparams_search=random_lr_wd", "search.trial=0", "datamodule.batch_size=0,-1",
+    result = run_main("train.py", ["hparams_search=random_lr_wd", "search.trial=0", "datamodule.batch_size=0,-1",
                                   *TINY_TRAINING[:5], *TINY_TRAINING[6:], f"output_dir={none}"])
-    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert result.code == 2 and "Traceback" not in result.stderr
     assert f"all 2 jobs of the sweep failed (their reasons: {none}/<job>/failed.txt)" in result.stderr
     assert (none / "0" / "failed.txt").is_file() and (none / "1" / "failed.txt").is_file()
 
@@ -197,9 +197,9 @@ def test_optuna_search_returns_the_validation_score_of_each_trial(tmp_path, synt
     import yaml
 
     out = tmp_path / "optuna"
-    result = run_cli("train.py", ["hparams_search=optuna", "hydra.sweeper.n_trials=3",
+    result = run_main("train.py", ["hparams_search=optuna", "hydra.sweeper.n_trials=3",
                                   "hydra.sweeper.sampler.n_startup_trials=2", *TINY_TRAINING, f"output_dir={out}"])
-    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.code == 0, result.stderr[-3000:]
     best = yaml.safe_load((out / "optimization_results.yaml").read_text())
     reports = [json.loads((out / str(k) / "report.json").read_text()) for k in range(3)]
     scores = [r["best_val_mean_class_acc"] for r in reports]

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from conftest import SYNTHETIC_OVERRIDE
-from helpers import compose_cfg, run_cli
+from helpers import compose_cfg, run_cli, run_main
 from semmap.classes import NUM_CLASSES
 from semmap.errors import ConfigError, DataError
 from semmap.lit.losses import inverse_frequency_weights, weighted_cross_entropy
@@ -255,9 +255,9 @@ def test_ddp_two_processes_on_cpu(tmp_path, synthetic):
 
 
 def test_cli_errors_are_one_line(tmp_path):
-    result = run_cli("evaluate.py", ["task=segmentation", f"ckpt_path={tmp_path / 'absent.ckpt'}",
-                                     f"output_dir={tmp_path / 'o'}"])
-    assert result.returncode == 2
+    result = run_main("evaluate.py", ["task=segmentation", f"ckpt_path={tmp_path / 'absent.ckpt'}",
+                                      f"output_dir={tmp_path / 'o'}"])
+    assert result.code == 2
     assert result.stderr.strip().splitlines()[-1] == f"error: {tmp_path / 'absent.ckpt'}: checkpoint not found"
     from semmap.tasks import export_onnx
 
@@ -339,8 +339,8 @@ def test_poly_scheduler_without_max_steps_is_a_config_error():
     ("model.width_mult=-1", "model.width_mult=-1: must be a number > 0"),
     ("num_classes=1", "num_classes=1: must be an integer >= 2 (class ids of the class set, unlabelled (0) included)")])
 def test_bad_model_settings_are_one_line_errors(tmp_path, override, message, synthetic):
-    result = run_cli("train.py", [*SMALL, override, f"output_dir={tmp_path / 'o'}"], timeout=300)
-    assert result.returncode == 2, result.stderr[-2000:]
+    result = run_main("train.py", [*SMALL, override, f"output_dir={tmp_path / 'o'}"])
+    assert result.code == 2, result.stderr[-2000:]
     assert result.stderr.strip().splitlines() == [f"error: {message}"]
     assert "Traceback" not in result.stderr + result.stdout
 

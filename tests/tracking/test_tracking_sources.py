@@ -1,8 +1,6 @@
 """Pose sources gt and file (TUM by timestamp, 4x4 rows / KITTI by index, Sim(3) alignment), and task=track."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -18,7 +16,8 @@ from semmap.tracking.file import TrajectoryFilePoses
 from semmap.tracking.gt import GroundTruthPoses
 from semmap.types import Trajectory
 
-from conftest import REPO, shared_path
+from conftest import shared_path
+from helpers import run_main
 
 
 @pytest.fixture(scope="module")
@@ -144,8 +143,9 @@ def test_a_segment_that_cannot_be_aligned_is_reported_not_fatal():
         evaluate_track(track, "se3", 0.01, 0)
 
 
-def evaluate(args, cwd=REPO):
-    return subprocess.run([sys.executable, str(REPO / "evaluate.py"), *args], capture_output=True, text=True, cwd=cwd)
+def evaluate(args):
+    """evaluate.py ARGS in this process (helpers.run_main): exit status, stdout and stderr as a user's run gives."""
+    return run_main("evaluate.py", args)
 
 
 @pytest.mark.slow
@@ -154,7 +154,7 @@ def test_task_track_with_orb_writes_trajectory_map_points_and_report(tmp_path):
     out = tmp_path / "orb"
     proc = evaluate(["task=track", "data=frames", f"data.root={root}", "poses=orb", "task.progress=false",
                      f"output_dir={out}"])
-    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.code == 0, proc.stderr[-2000:]
     report = json.loads((out / "report.json").read_text())
     for key in ("ate_rmse", "ate_mean", "ate_median", "ate_max", "rpe_trans_rmse", "rpe_rot_rmse_deg", "matched",
                 "unmatched", "fps", "tracking_fps", "keyframes", "map_points", "mean_observations", "lost"):
@@ -176,7 +176,7 @@ def test_task_track_with_orb_writes_trajectory_map_points_and_report(tmp_path):
     out_file = tmp_path / "file"
     proc = evaluate(["task=track", "data=frames", f"data.root={root}", "poses=file",
                      f"poses.path={out / 'trajectory.txt'}", "task.progress=false", f"output_dir={out_file}"])
-    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.code == 0, proc.stderr[-2000:]
     again = json.loads((out_file / "report.json").read_text())
     assert again["ate_rmse"] == pytest.approx(report["ate_rmse"], abs=1e-6)
     assert again["without_pose"] == 0
@@ -188,6 +188,6 @@ def test_task_track_bad_pose_file_is_a_one_line_error(tmp_path):
     bad.write_text("0.0 0 0 0 0 0 0 1\n0.1 0 0 nan 0 0 0 1\n")
     proc = evaluate(["task=track", "data=frames", f"data.root={root}", "poses=file", f"poses.path={bad}",
                      "task.progress=false", f"output_dir={tmp_path / 'out'}"])
-    assert proc.returncode == 2
+    assert proc.code == 2
     expected = f"error: {bad}: line 2: holds a value that is not finite (NaN or inf)"
     assert proc.stderr.strip().splitlines()[-1] == expected
