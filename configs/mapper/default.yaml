@@ -48,8 +48,10 @@ online_margin: 2.0       # ours: metres around the first frame's box when mapper
                          # knows only its first view; depth beyond the box cannot be mapped)
 tracking:                # poses=semslam: each new frame's pose, the field frozen
   mode: surface          # ours: surface (the losses at the observed surface points, one query per pixel) | render (the paper: rendered losses)
-  optimizer: adam        # adam (SNI-SLAM) | gauss_newton (mode surface: damped Gauss-Newton on the same loss)
-  iterations: 30         # ours (SNI-SLAM: 8)
+  optimizer: gauss_newton # ours: damped Gauss-Newton on the surface loss (neural/gauss_newton.py) | adam (SNI-SLAM;
+                         # give it iterations=30): on the 60-frame synthetic room 3.8 cm ATE instead of 6.6, on
+                         # 7-Scenes 1.6 cm as Adam, in a third of the time (one field query per iteration, no backward)
+  iterations: 8          # SNI-SLAM's 8 (it tracks with Adam); Gauss-Newton converges in as few
   pixels: 768            # ours (SNI-SLAM: 2000 pixels)
   patches: 4             # mode render: 4 patches of 8x8 = 256 pixels (ours)
   patch_size: 8
@@ -70,10 +72,10 @@ tracking:                # poses=semslam: each new frame's pose, the field froze
   gradient_step: 0.01    # ours: metres of the central differences of optimizer gauss_newton
   prior_translation: 0.0 # ours: gauss_newton's motion prior around the guess, standard deviation in metres (0: none)
   prior_rotation_deg: 0.0
-  max_loss_growth: 1.5   # ours: ... or its loss is over 1.5x the median of the last ten good frames (the map is lost)
+  max_loss_growth: 1.5   # ours: ... or its loss is over 1.5x the median of the last ten tracked frames (the map is lost)
 mapping:
   first_iterations: 100  # ours (SNI-SLAM: 1000 on the first frame)
-  iterations: 8          # ours (SNI-SLAM: 15)
+  iterations: 12         # ours (SNI-SLAM: 15); the Gauss-Newton tracker left time for 12 instead of 8 at ~1 frame/s
   every: 3               # ours: map every 3rd frame
   window: 5              # SNI-SLAM: the current frame and 4 keyframes
   keyframe_every: 5      # ours: every 5th frame (not held out, not failed) becomes a keyframe

@@ -157,6 +157,29 @@ def test_the_guess_averages_the_motion_over_the_velocity_window():
     assert pose_change(slam.guess(), truth[6])[0] < 1e-4
 
 
+def test_a_loss_over_the_recent_median_fails_and_the_reference_follows_the_view(monkeypatch):
+    """The tracked loss doubles at frame 4 (the view turns onto unmapped space) and stays: frames 4-7 fail as over
+    1.5x the median of the last ten tracked frames, then that median, failed frames included, has risen with the
+    view and frame 8 on are kept (a reference of good frames alone would fail every later frame)."""
+    import semmap.neural.online as online_module
+    from semmap.neural.tracking import TrackResult
+
+    losses = iter([1.0] * 3 + [2.0] * 8)
+
+    def fake_track(field, view, T_guess, *args):
+        return TrackResult(T_guess.clone(), False, "", 3.0, next(losses), 0.0, 0.0)
+
+    monkeypatch.setattr(online_module, "track_view", fake_track)
+    slam = OnlineSLAM(SemanticField([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], 3, channels=2), Sampling(), LossWeights(),
+                      MappingSettings(first_iterations=0, iterations=0), TrackingSettings())
+    view = FieldView(torch.rand(3, 8, 8), torch.ones(8, 8), torch.full((3, 8, 8), 1 / 3), torch.ones(8, 8, dtype=bool),
+                     torch.tensor([[8.0, 0, 4], [0, 8.0, 4], [0, 0, 1]]), torch.eye(4))
+    slam.step(view, torch.eye(4))
+    records = [slam.step(view) for _ in range(11)]
+    assert [r.failed for r in records] == [False] * 3 + [True] * 4 + [False] * 4
+    assert "the map is lost" in records[3].reason
+
+
 def test_points_outside_the_box_are_left_out_and_a_view_beyond_it_fails(field_and_views):
     field, views = field_and_views
     view = views[4]

@@ -24,7 +24,10 @@ FIELD = ["mapper.image_size=[30,40]", "mapper.field.geo_resolutions=[0.32,0.12]"
          "mapper.mesh_resolution=0.1", "mapper.mapping.first_iterations=20", "mapper.mapping.iterations=3",
          "mapper.mapping.patches=4", "mapper.mapping.stratified=8", "mapper.mapping.surface=4",
          "mapper.mapping.window=3", "mapper.tracking.iterations=6", "mapper.tracking.pixels=300",
-         "mapper.online_margin=1.0", "task.progress=false"]
+         "mapper.online_margin=1.0", "task.progress=false",
+         # this tiny field (20 first iterations on 0.32 m planes) is too rough for the default Gauss-Newton
+         # tracker, which follows its cost 11 cm a frame and fails every frame; Adam's small steps keep them
+         "mapper.tracking.optimizer=adam"]
 SMALL = [SYNTHETIC_OVERRIDE, f"task.scene={SCENE}", "task.frames=9", *FIELD]
 REPORT_KEYS = ("miou", "per_class_iou", "input_miou", "depth_l1", "psnr", "ate_rmse", "tracking_failures", "fps",
                "params", "peak_memory_mb", "frames")
@@ -62,6 +65,8 @@ def test_every_file_and_finite_figures(online, synthetic):
     assert 0.0 <= report["miou"] <= 1.0 and report["per_class_iou"]
     assert report["heldout_views"] == 2 and report["keyframes"] >= 2 and report["mappings"] >= 2
     assert 0 <= report["tracking_failures"] <= report["frames"] - 1
+    assert set(report["failure_reasons"]) == set(report["failed_frames"]) and len(report["failed_frames"]) == report["tracking_failures"]
+    assert all(reason for reason in report["failure_reasons"].values())
     assert report["params"] > 10_000 and report["peak_memory_mb"] > 50
     for name in ("trajectory.txt", "mesh.ply", "report.md", "report.html", "figures/renders.png",
                  "figures/trajectory.png", "checkpoints/last.ckpt"):
@@ -112,7 +117,8 @@ def test_given_poses_bypass_the_tracker(synthetic, tmp_path):
 def test_real_seven_scenes_frames_without_labels(tmp_path):
     root = shared_path("7scenes_tsdf_fusion_python", "data")
     result = run_main("evaluate.py", ["task=semslam", "data=frames", f"data.root={root}", "labels=none",
-                                      "task.frames=8", *FIELD, "task.mesh=false", f"output_dir={tmp_path}"])
+                                      "task.frames=8", *FIELD, "mapper.tracking.optimizer=gauss_newton",
+                                      "task.mesh=false", f"output_dir={tmp_path}"])
     assert result.code == 0, result.stderr[-3000:]
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["frames"] == 8 and report["labels"] == "none" and report["per_class_iou"] == {}
@@ -185,3 +191,7 @@ def test_bad_input_is_one_line(synthetic, tmp_path):
     elsewhere = run_main("evaluate.py", ["task=maps", "poses=semslam", SYNTHETIC_OVERRIDE, "task.scenes=[scene0001_00]",
                                          "task.progress=false", f"output_dir={tmp_path / 'maps'}"])
     assert_user_error(elsewhere, "poses=semslam", "task=semslam")
+    render = run_main("evaluate.py", ["task=semslam", *SMALL, "mapper.tracking.mode=render",
+                                      "mapper.tracking.optimizer=gauss_newton",
+                                      f"output_dir={tmp_path / 'render'}"])
+    assert_user_error(render, "mapper.tracking.mode=render", "mapper.tracking.optimizer=adam")

@@ -134,11 +134,20 @@ def prior_precision(translation: float, rotation_deg: float) -> Tensor:
     return torch.tensor([inverse_square(translation)] * 3 + [rotation] * 3, dtype=torch.float64)
 
 
+def limited(xi: Tensor, max_translation: float, max_rotation: float) -> Tensor:
+    """xi (6,) scaled down, direction kept, so that its translation is at most max_translation metres and its
+    rotation at most max_rotation radians (a trust region: a poorly fitted field's linearisation holds only nearby)."""
+    scale = min(1.0, max_translation / max(float(xi[:3].norm()), 1e-12), max_rotation / max(float(xi[3:].norm()), 1e-12))
+    return xi * scale
+
+
 def track_gauss_newton(field, obs, T_guess: Tensor, weights, iterations: int, step: float = 0.01,
-                       damping: float = 1e-3, precision: Tensor | None = None) -> tuple[Tensor, int]:
-    """Levenberg-Marquardt from T_guess (4,4): each iteration queries the field once at a candidate pose, keeps it
-    when the cost (with the motion prior of `precision` (6,), see with_prior) fell and relaxes the damping, or
-    raises the damping tenfold. -> (pose (4,4), accepted steps)."""
+                       damping: float = 1e-3, precision: Tensor | None = None, max_translation: float = 0.02,
+                       max_rotation_deg: float = 1.0) -> tuple[Tensor, int]:
+    """Levenberg-Marquardt from T_guess (4,4): each iteration queries the field once at a candidate pose (the step
+    limited to max_translation metres and max_rotation_deg degrees), keeps it when the cost (with the motion prior
+    of `precision` (6,), see with_prior) fell and relaxes the damping, or raises the damping tenfold.
+    -> (pose (4,4), accepted steps)."""
     def system_at(T: Tensor) -> Linearised:
         system = linearise(field, obs, T, weights, step)
         return system if precision is None else with_prior(system, T, T_guess, precision)
@@ -149,7 +158,7 @@ def track_gauss_newton(field, obs, T_guess: Tensor, weights, iterations: int, st
     for _ in range(iterations):
         if not torch.isfinite(current.H).all() or not torch.isfinite(current.g).all():
             raise FloatingPointError("the tracking system is not finite")
-        candidate_T = update(T, solve(current, damping))
+        candidate_T = update(T, limited(solve(current, damping), max_translation, math.radians(max_rotation_deg)))
         candidate = system_at(candidate_T)
         if candidate.cost < current.cost:
             T, current, accepted = candidate_T, candidate, accepted + 1

@@ -79,8 +79,8 @@ class OnlineSLAM:
     """The state of one online run over a sequence; `step(view, T_given, heldout)` processes the next frame.
 
     tracking None: every frame needs a given pose (poses=gt|file: mapping only). The first frame always needs one.
-    A tracked frame also fails when its loss exceeds tracking.max_loss_growth times the median of the last ten good frames'
-    (the tracker has lost the map: the loss still drops from its guess, but to a worse fit than before).
+    A tracked frame also fails when its loss exceeds tracking.max_loss_growth times the median of the last ten tracked
+    frames' (the tracker has lost the map: the loss still drops from its guess, but to a worse fit than before).
     """
 
     field: SemanticField
@@ -132,7 +132,10 @@ class OnlineSLAM:
             record.track_seconds = time.perf_counter() - started
             record.T_wc, record.tracked, record.failed, record.reason = result.T_wc, True, result.failed, result.reason
             record.track_loss = result.loss_tracked
-            recent = [r.track_loss for r in self.records if r.tracked and not r.failed][-10:]
+            # the reference is the last ten tracked frames, failed ones included: a view turning onto unmapped space
+            # raises the loss of well-tracked frames too, and a reference of good frames alone would fail every
+            # frame after it (unmapped, so the new space is never mapped)
+            recent = [r.track_loss for r in self.records if r.tracked and math.isfinite(r.track_loss)][-10:]
             if not record.failed and len(recent) >= 3:
                 typical = float(torch.tensor(recent).median())
                 growth = self.tracking.max_loss_growth

@@ -79,6 +79,10 @@ def online_bounds(m: DictConfig, first: FieldView, T_first: torch.Tensor) -> tup
 
 def settings_from(m: DictConfig) -> tuple[Sampling, LossWeights, TrackingSettings, MappingSettings]:
     plain = lambda node: OmegaConf.to_container(node, resolve=True)  # noqa: E731
+    if m.tracking.optimizer == "gauss_newton" and m.tracking.mode != "surface":
+        raise ConfigError(f"mapper.tracking.mode={m.tracking.mode}: the Gauss-Newton tracker works on surface points "
+                          "(mode=surface); with mode=render give mapper.tracking.optimizer=adam "
+                          "(and mapper.tracking.iterations=30)")
     return (Sampling(**plain(m.sampling)), LossWeights(**plain(m.weights), **plain(m.loss)),
             TrackingSettings(**plain(m.tracking)), MappingSettings(**plain(m.mapping)))
 
@@ -225,6 +229,7 @@ def figures_of(outcome: OnlineOutcome, scores: ViewScores) -> dict:
             "depth_l1": metrics["depth_l1"], "psnr": metrics["psnr"], "coverage": metrics["coverage"],
             "tracking_failures": sum(r.failed for r in records),
             "failed_frames": [r.name for r in records if r.failed],
+            "failure_reasons": {r.name: r.reason for r in records if r.failed},
             "fps": frames / outcome.seconds if outcome.seconds > 0 else math.nan,
             "fps_with_loading": frames / outcome.wall_seconds if outcome.wall_seconds > 0 else math.nan,
             "tracking_ms": 1000 * sum(r.track_seconds for r in tracked) / len(tracked) if tracked else 0.0,
