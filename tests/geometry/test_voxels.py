@@ -22,27 +22,11 @@ def octomap_key(tree, point) -> tuple[int, int, int]:
 
 
 def octomap_sets(tree) -> tuple[set, set]:
-    """Occupied and free finest-level keys of a pyoctomap tree (pruned leaves expanded), read from pyoctomap's leaf
-    iterator here and expanded a depth at a time: mapping.export.octomap_leaves (checked in test_maps_octomap) expands
-    each leaf on its own, which takes ~10 s on the 240,000 leaves of the 0.03 m scan below."""
-    res = tree.getResolution()
-    centres, depths, flags = [], [], []
-    for leaf in tree.begin_leafs():
-        centres.append(leaf.getCoordinate())
-        depths.append(leaf.getDepth())
-        flags.append(bool(tree.isNodeOccupied(leaf)))
-    centres, depths, flags = np.asarray(centres, np.float64).reshape(-1, 3), np.asarray(depths), np.asarray(flags)
-    occupied, free = set(), set()
-    for depth in np.unique(depths):
-        at = depths == depth
-        n = 1 << (16 - int(depth))  # a leaf at this depth covers n^3 finest voxels
-        first = np.round(centres[at] / res - n / 2).astype(np.int64) + 32768
-        grid = np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
-        keys = (first[:, None, :] + grid[None]).reshape(-1, 3)
-        leaf_occupied = np.repeat(flags[at], n ** 3)
-        occupied |= set(map(tuple, keys[leaf_occupied].tolist()))
-        free |= set(map(tuple, keys[~leaf_occupied].tolist()))
-    return occupied, free
+    """Occupied and free finest-level keys of a pyoctomap tree (pruned leaves expanded)."""
+    from semmap.mapping.export import octomap_leaves
+
+    keys, occupied = octomap_leaves(tree)
+    return set(map(tuple, keys[occupied].tolist())), set(map(tuple, keys[~occupied].tolist()))
 
 
 def as_set(codes: torch.Tensor) -> set:

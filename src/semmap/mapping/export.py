@@ -133,18 +133,25 @@ def read_ot(path: str | Path):
 
 
 def octomap_leaves(tree) -> tuple[np.ndarray, np.ndarray]:
-    """Finest-level voxel keys (M,3) of a pyoctomap tree (pruned leaves expanded) and their occupancy (M,) bool."""
+    """Finest-level voxel keys (M,3) of a pyoctomap tree (pruned leaves expanded) and their occupancy (M,) bool,
+    the leaves grouped by depth, so each depth's expansion is one array operation."""
     res = tree.getResolution()
-    keys, occupied = [], []
+    centres, depths, flags = [], [], []
     for leaf in tree.begin_leafs():
-        centre = np.asarray(leaf.getCoordinate(), dtype=np.float64)
-        n = 1 << (16 - leaf.getDepth())
-        first = np.round(centre / res - n / 2).astype(np.int64) + 32768
-        grid = np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
-        keys.append(first + grid)
-        occupied.append(np.full(n ** 3, bool(tree.isNodeOccupied(leaf))))
-    if not keys:
+        centres.append(leaf.getCoordinate())
+        depths.append(leaf.getDepth())
+        flags.append(bool(tree.isNodeOccupied(leaf)))
+    if not centres:
         return np.empty((0, 3), np.int64), np.empty(0, bool)
+    centres, depths, flags = np.asarray(centres, np.float64).reshape(-1, 3), np.asarray(depths), np.asarray(flags)
+    keys, occupied = [], []
+    for depth in np.unique(depths):
+        at = depths == depth
+        n = 1 << (16 - int(depth))  # a leaf at this depth covers n^3 finest voxels
+        first = np.round(centres[at] / res - n / 2).astype(np.int64) + 32768
+        grid = np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+        keys.append((first[:, None, :] + grid[None]).reshape(-1, 3))
+        occupied.append(np.repeat(flags[at], n ** 3))
     return np.concatenate(keys), np.concatenate(occupied)
 
 
