@@ -51,7 +51,7 @@ tracking:                # poses=semslam: each new frame's pose, the field froze
   optimizer: gauss_newton # ours: damped Gauss-Newton on the surface loss (neural/gauss_newton.py) | adam (SNI-SLAM;
                          # give it iterations=30): on the 60-frame synthetic room 3.8 cm ATE instead of 6.6, on
                          # 7-Scenes 1.6 cm as Adam, in a third of the time (one field query per iteration, no backward)
-  iterations: 8          # SNI-SLAM's 8 (it tracks with Adam); Gauss-Newton converges in as few
+  iterations: 8          # SNI-SLAM's count (it tracks with Adam); 8 Gauss-Newton steps suffice on our runs
   pixels: 768            # ours (SNI-SLAM: 2000 pixels)
   patches: 4             # mode render: 4 patches of 8x8 = 256 pixels (ours)
   patch_size: 8

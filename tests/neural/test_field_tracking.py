@@ -256,7 +256,7 @@ def test_the_motion_prior_is_a_gaussian_on_the_pose_around_the_guess():
     precision = prior_precision(0.05, 2.0)
     assert precision[:3].tolist() == pytest.approx([400.0] * 3)
     assert precision[3:].tolist() == pytest.approx([1 / math.radians(2.0) ** 2] * 3)
-    assert prior_precision(0.0, 0.0).tolist() == [0.0] * 6
+    assert prior_precision(0.0, 0.0) is None  # no prior
     empty = Linearised(0.0, torch.zeros(6, 6, dtype=torch.float64), torch.zeros(6, dtype=torch.float64))
     guess = offset([0.3, 0.1, -0.2], 20.0)
     at_guess = with_prior(empty, guess, guess, precision)

@@ -16,8 +16,11 @@ import math
 from dataclasses import dataclass
 
 import torch
-from kornia.geometry.liegroup import Se3
+import torch.nn.functional as F
+from kornia.geometry.liegroup import Se3, So3
 from torch import Tensor
+
+from semmap.geometry.se3 import invert
 
 OFFSETS = torch.tensor([[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]],
                        dtype=torch.float32)  # the point, then its neighbours along +-x, +-y, +-z
@@ -33,25 +36,17 @@ class Linearised:
     g: Tensor
 
 
-def skew(v: Tensor) -> Tensor:
-    """(N,3) -> (N,3,3) cross-product matrices: skew(v) @ w = v x w."""
-    z = torch.zeros_like(v[:, 0])
-    return torch.stack([torch.stack([z, -v[:, 2], v[:, 1]], -1), torch.stack([v[:, 2], z, -v[:, 0]], -1),
-                        torch.stack([-v[:, 1], v[:, 0], z], -1)], dim=1)
-
-
 def point_jacobians(points_c: Tensor, T_wc: Tensor) -> Tensor:
     """d(world point) / d(pose update) for camera-frame points (N,3) at T_wc (4,4), the update T exp(xi):
     (N,3,6) = R [I | -skew(p)]."""
     R = T_wc[:3, :3]
     eye = torch.eye(3, dtype=points_c.dtype).expand(points_c.shape[0], 3, 3)
-    return R @ torch.cat([eye, -skew(points_c)], dim=2)
+    return R @ torch.cat([eye, -So3.hat(points_c)], dim=2)
 
 
 def huber(r: Tensor, delta: float) -> Tensor:
     """|r| beyond delta, r^2 / (2 delta) + delta / 2 within it (L1 as delta -> 0); elementwise."""
-    a = r.abs()
-    return torch.where(a < delta, r * r / (2 * delta) + delta / 2, a)
+    return F.smooth_l1_loss(r, torch.zeros_like(r), reduction="none", beta=delta) + delta / 2
 
 
 @torch.no_grad()
@@ -120,18 +115,19 @@ def with_prior(system: Linearised, T_wc: Tensor, T_guess: Tensor, precision: Ten
     """The system with the motion prior 0.5 xi^T P xi added, xi (6,) the se(3) logarithm of T_guess^-1 T_wc and
     P = diag(precision) (6,): the constant-velocity guess as a Gaussian on the pose, so a direction the view does
     not constrain keeps the guess instead of following noise."""
-    xi = Se3.from_matrix((torch.linalg.inv(T_guess.double()) @ T_wc.double())[None]).log()[0].double()
+    xi = Se3.from_matrix((invert(T_guess.double()) @ T_wc.double())[None]).log()[0].double()
     P = precision.double()
     return Linearised(system.cost + 0.5 * float((P * xi * xi).sum()), system.H + torch.diag(P), system.g + P * xi)
 
 
-def prior_precision(translation: float, rotation_deg: float) -> Tensor:
+def prior_precision(translation: float, rotation_deg: float) -> Tensor | None:
     """(6,) precisions of the motion prior: 1/sigma^2 for the translation (metres) and rotation (degrees) standard
-    deviations; a sigma of 0 turns that part off."""
-    def inverse_square(sigma: float) -> float:
-        return 1.0 / sigma ** 2 if sigma > 0 else 0.0
-    rotation = inverse_square(math.radians(rotation_deg)) if rotation_deg > 0 else 0.0
-    return torch.tensor([inverse_square(translation)] * 3 + [rotation] * 3, dtype=torch.float64)
+    deviations; a sigma of 0 turns that part off, and None when both are."""
+    if translation <= 0 and rotation_deg <= 0:
+        return None
+    t = 1.0 / translation ** 2 if translation > 0 else 0.0
+    r = 1.0 / math.radians(rotation_deg) ** 2 if rotation_deg > 0 else 0.0
+    return torch.tensor([t] * 3 + [r] * 3, dtype=torch.float64)
 
 
 def limited(xi: Tensor, max_translation: float, max_rotation: float) -> Tensor:

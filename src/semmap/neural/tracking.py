@@ -180,6 +180,26 @@ def surface_loss(field: SemanticField, obs: SurfacePoints, T_wc: Tensor, weights
     return total
 
 
+def adam_track(loss_at, T_guess: Tensor, settings: TrackingSettings) -> Tensor:
+    """`settings.iterations` Adam steps on the se(3) update of T_guess (4,4) minimising loss_at(T) -> the pose."""
+    rho = torch.zeros(3, requires_grad=True)
+    phi = torch.zeros(3, requires_grad=True)
+    adam = torch.optim.Adam([{"params": [rho], "lr": settings.lr_translation},
+                             {"params": [phi], "lr": settings.lr_rotation}])
+    steps = max(settings.iterations, 1)
+    schedule = torch.optim.lr_scheduler.LambdaLR(adam, lambda k: 0.1 + 0.45 * (1 + math.cos(math.pi * k / steps)))
+    for _ in range(settings.iterations):
+        total = loss_at(se3_update(T_guess, rho, phi))
+        if not bool(torch.isfinite(total)):
+            raise FloatingPointError("the tracking loss became non-finite")
+        adam.zero_grad(set_to_none=True)
+        total.backward()
+        adam.step()
+        schedule.step()
+    with torch.no_grad():
+        return se3_update(T_guess, rho, phi)
+
+
 def track_view(field: SemanticField, view: FieldView, T_guess: Tensor, settings: TrackingSettings,
                weights: LossWeights, sampling: Sampling, generator: torch.Generator | None = None) -> TrackResult:
     """Fit the pose of `view` (its own T_wc is not read) starting from T_guess (4,4), the field frozen.
@@ -194,12 +214,6 @@ def track_view(field: SemanticField, view: FieldView, T_guess: Tensor, settings:
     T_guess = T_guess.to(torch.float32)
     weights = replace(weights, rgb=weights.rgb * settings.rgb_scale, sem=weights.sem * settings.sem_scale,
                       depth=weights.depth * settings.depth_scale)
-    rho = torch.zeros(3, requires_grad=True)
-    phi = torch.zeros(3, requires_grad=True)
-    adam = torch.optim.Adam([{"params": [rho], "lr": settings.lr_translation},
-                                  {"params": [phi], "lr": settings.lr_rotation}])
-    steps = max(settings.iterations, 1)
-    schedule = torch.optim.lr_scheduler.LambdaLR(adam, lambda k: 0.1 + 0.45 * (1 + math.cos(math.pi * k / steps)))
     if settings.mode == "surface":
         drawn = surface_points(view, settings.pixels, generator)
         obs = inside_box(drawn, T_guess, field.lo, field.hi)
@@ -229,19 +243,11 @@ def track_view(field: SemanticField, view: FieldView, T_guess: Tensor, settings:
         if not math.isfinite(loss_guess):
             raise FloatingPointError("the tracking loss at the pose guess is not finite")
         if settings.optimizer == "gauss_newton":
-            precision = prior_precision(settings.prior_translation, settings.prior_rotation_deg)
-            T_solved, _ = track_gauss_newton(field, obs, T_guess, weights, settings.iterations, settings.gradient_step,
-                                             precision=precision if bool(precision.any()) else None)
-        for _ in range(settings.iterations if settings.optimizer == "adam" else 0):
-            total = loss_at(se3_update(T_guess, rho, phi))
-            if not bool(torch.isfinite(total)):
-                raise FloatingPointError("the tracking loss became non-finite")
-            adam.zero_grad(set_to_none=True)
-            total.backward()
-            adam.step()
-            schedule.step()
+            T, _ = track_gauss_newton(field, obs, T_guess, weights, settings.iterations, settings.gradient_step,
+                                      precision=prior_precision(settings.prior_translation, settings.prior_rotation_deg))
+        else:
+            T = adam_track(loss_at, T_guess, settings)
         with torch.no_grad():
-            T = se3_update(T_guess, rho, phi) if settings.optimizer == "adam" else T_solved
             loss_tracked = check_loss(T)
     moved_m, moved_deg = pose_change(T_guess, T)
     reason = ""
