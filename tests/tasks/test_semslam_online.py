@@ -69,7 +69,7 @@ def test_every_file_and_finite_figures(online, synthetic):
     assert all(reason for reason in report["failure_reasons"].values())
     assert report["params"] > 10_000 and report["peak_memory_mb"] > 50
     for name in ("trajectory.txt", "mesh.ply", "report.md", "report.html", "figures/renders.png",
-                 "figures/trajectory.png", "checkpoints/last.ckpt"):
+                 "figures/trajectory.png", "figures/timeline.png", "frames.csv", "checkpoints/last.ckpt"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     assert "Per-class IoU" in (out / "report.md").read_text() and "<table>" in (out / "report.html").read_text()
     field, meta = load_field(out / "checkpoints" / "last.ckpt")
@@ -90,6 +90,26 @@ def test_the_trajectory_is_tum_and_its_ate_is_evos(online, synthetic, tmp_path):
     ref = write_tum(tmp_path / "ref.txt", Trajectory(torch.tensor([float(frames[i].timestamp) for i in range(9)]),
                                                      torch.stack([frames[i].T_wc for i in range(9)])))
     assert report["ate_rmse"] == pytest.approx(evo_ate(out / "trajectory.txt", ref), rel=1e-4, abs=1e-6)
+
+
+def test_frames_csv_tells_each_frame(online):
+    import csv
+
+    out, _ = online
+    report = json.loads((out / "report.json").read_text())
+    rows = list(csv.DictReader((out / "frames.csv").open()))
+    assert [int(r["index"]) for r in rows] == list(range(9))
+    assert rows[0]["tracked"] == "0" and rows[0]["mapped"] == "1" and rows[0]["keyframe"] == "1"
+    assert all(r["tracked"] == "1" and float(r["track_ms"]) > 0 for r in rows[1:])
+    assert [r["frame"] for r in rows if r["failed"] == "1"] == report["failed_frames"]
+    assert sum(r["heldout"] == "1" for r in rows) == report["heldout_views"]
+    assert sum(r["mapped"] == "1" for r in rows) == report["mappings"]
+    errors = np.array([float(r["error_m"]) for r in rows])
+    assert math.sqrt(float(np.mean(errors ** 2))) == pytest.approx(report["ate_rmse"], rel=1e-4, abs=1e-7)
+    trajectory = read_tum(out / "trajectory.txt")
+    xyz = np.array([[float(r[k]) for k in "xyz"] for r in rows])
+    assert np.allclose(xyz, trajectory.T_wc[:, :3, 3].numpy(), atol=1e-5)
+    assert "figures/timeline.png" in report["files"]["figures"] and report["files"]["frames"] == "frames.csv"
 
 
 def test_the_field_it_leaves_is_a_map(online, tmp_path):

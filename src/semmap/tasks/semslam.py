@@ -1,7 +1,8 @@
 """evaluate.py task=semslam: online Sem-SLAM over one scene, frame by frame, and its report.
 
 Writes DIR/trajectory.txt (TUM), DIR/checkpoints/last.ckpt (the field; map.semslam.ckpt_path= reads it),
-DIR/mesh.ply (class colours), DIR/figures/{renders,trajectory}.png, DIR/report.json, report.md, report.html.
+DIR/mesh.ply (class colours), DIR/figures/{renders,trajectory,timeline}.png, DIR/frames.csv (what the loop did with
+each frame), DIR/report.json, report.md, report.html.
 A run that diverges stops with an error naming the frame; the checkpoint of its last good mapping and the
 trajectory up to the frame before are kept.
 """
@@ -19,13 +20,15 @@ from omegaconf import DictConfig, OmegaConf
 from semmap.classes import PALETTE
 from semmap.evaluation.figures import save_figure
 from semmap.evaluation.report import html_figure, html_page, html_paragraph, html_table, markdown_table, num, pct
+from semmap.evaluation.online_plot import plot_online_timeline
 from semmap.evaluation.trajectory_plot import plot_trajectory_comparison
 from semmap.formats.trajectory import write_tum
 from semmap.lit.panels import stack_rows
 from semmap.lit.semslam import panel
 from semmap.neural.checkpoint import save_field
 from semmap.neural.mesh import extract_mesh, write_mesh_ply
-from semmap.tasks.semslam_online import ate_of, figures_of, run_online, scene_frames, scores_of, trajectory_of
+from semmap.tasks.semslam_online import (ate_of, figures_of, frame_errors, frames_csv, run_online, scene_frames,
+                                        scores_of, timeline_of, trajectory_of)
 from semmap.utils.io import write_json_atomic, write_text_atomic
 
 log = logging.getLogger(__name__)
@@ -132,6 +135,11 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
         plot = plot_trajectory_comparison(comparison, output_dir / "figures" / "trajectory.png",
                                           title=f"Sem-SLAM ({cfg.poses.name}) on {scene}")
         files["figures"].append(str(plot.relative_to(output_dir)))
+    errors = frame_errors(outcome, comparison)
+    timeline = plot_online_timeline(timeline_of(outcome, errors), output_dir / "figures" / "timeline.png",
+                                    title=f"Sem-SLAM ({cfg.poses.name}) on {scene}, frame by frame")
+    files["figures"].append(str(timeline.relative_to(output_dir)))
+    files["frames"] = write_text_atomic(output_dir / "frames.csv", frames_csv(outcome, errors)).name
     report["files"] = files
     report = {k: (float(v) if isinstance(v, np.floating) else v) for k, v in report.items()}
     write_json_atomic(output_dir / "report.json", report)

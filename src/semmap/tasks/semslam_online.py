@@ -6,12 +6,15 @@ mapper.heldout_every-th frame is tracked but never mapped, and the field is scor
 
 from __future__ import annotations
 
+import csv
+import io
 import logging
 import math
 import time
 from dataclasses import dataclass, field as dc_field
 from typing import Callable
 
+import numpy as np
 import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
@@ -20,6 +23,7 @@ from tqdm.auto import tqdm
 from semmap.class_sets import SCANNET20, ClassSet, check_data_classes, configured_class_set
 from semmap.classes import NUM_CLASSES
 from semmap.errors import ConfigError, SemmapError
+from semmap.evaluation.online_plot import FrameTimeline
 from semmap.evaluation.trajectory import TrajectoryEvaluationError, compare_trajectories
 from semmap.geometry.se3 import rigid_problem
 from semmap.neural.batch import FieldView
@@ -238,3 +242,43 @@ def figures_of(outcome: OnlineOutcome, scores: ViewScores) -> dict:
             "mappings": sum(r.mapped for r in records), "keyframes": sum(r.keyframe for r in records),
             "heldout_views": len(outcome.heldout), "tracked": bool(tracked),
             "params": sum(p.numel() for p in outcome.field.parameters()), "frames": frames}
+
+
+def frame_errors(outcome: OnlineOutcome, comparison) -> list[float]:
+    """Each record's translation error (m) after alignment, from the comparison's matched poses (nan: unmatched)."""
+    errors = [math.nan] * len(outcome.records)
+    if comparison is not None:
+        stamps = outcome.estimate.timestamps.tolist()
+        where = {stamp: k for k, stamp in enumerate(stamps)}
+        for stamp, error in zip(comparison.timestamps.tolist(), comparison.ate.tolist()):
+            if stamp in where:
+                errors[where[stamp]] = float(error)
+    return errors
+
+
+def timeline_of(outcome: OnlineOutcome, errors: list[float]) -> FrameTimeline:
+    records = outcome.records
+    column = lambda f, dtype=float: np.array([f(r) for r in records], dtype=dtype)  # noqa: E731
+    return FrameTimeline(column(lambda r: r.track_loss if r.tracked else math.nan), column(lambda r: r.failed, bool),
+                         column(lambda r: r.mapped, bool), column(lambda r: r.keyframe, bool),
+                         column(lambda r: r.heldout, bool), column(lambda r: r.track_seconds),
+                         column(lambda r: r.map_seconds), np.array(errors, dtype=float))
+
+
+FRAME_COLUMNS = ("index", "frame", "tracked", "failed", "heldout", "keyframe", "mapped", "track_ms", "map_ms",
+                 "track_loss", "map_loss", "error_m", "x", "y", "z", "reason")
+
+
+def frames_csv(outcome: OnlineOutcome, errors: list[float]) -> str:
+    """One row per frame of what the loop did with it (FRAME_COLUMNS), for a spreadsheet or pandas."""
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(FRAME_COLUMNS)
+    short = lambda v: "" if math.isnan(v) else f"{v:.6g}"  # noqa: E731
+    for r, error in zip(outcome.records, errors):
+        x, y, z = (float(v) for v in r.T_wc[:3, 3])
+        writer.writerow([r.index, r.name, int(r.tracked), int(r.failed), int(r.heldout), int(r.keyframe),
+                         int(r.mapped), f"{1000 * r.track_seconds:.1f}", f"{1000 * r.map_seconds:.1f}",
+                         short(r.track_loss), short(r.map_loss), short(error), f"{x:.6f}", f"{y:.6f}", f"{z:.6f}",
+                         r.reason])
+    return out.getvalue()
