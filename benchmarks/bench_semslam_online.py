@@ -4,7 +4,8 @@ goal of 1 frame/s at 160x120 (no published Sem-SLAM code exists to run beside it
 
 Every frame is new to the tracker and the mapper (one pass over the sequence, as a user runs it). Figures are
 medians over the frames, with the load average beside them; ATE is printed so a faster setting that loses the
-track shows as such.
+track shows as such. The same pass is timed again with mapper.tracking.guess=orb and its motion prior (the ORB front
+end's time counts as tracking time).
 """
 
 from __future__ import annotations
@@ -16,7 +17,12 @@ import time
 SCENE, FRAMES = "scene0001_00", 24
 
 
-def run() -> dict:
+ORB_GUESS = ["mapper.tracking.guess=orb", "mapper.tracking.prior_translation=0.01",
+             "mapper.tracking.prior_rotation_deg=0.5"]  # ORB's frame-to-frame motion as the guess, held by a prior
+
+
+def measure(extra: list[str]) -> dict:
+    """One pass over the sequence with the default settings plus `extra` overrides."""
     from hydra import compose, initialize_config_dir
     from hydra.utils import instantiate
 
@@ -27,7 +33,7 @@ def run() -> dict:
     configs = Path(here).resolve().parents[1] / "configs"
     with initialize_config_dir(config_dir=str(configs), version_base=None):
         cfg = compose("evaluate", overrides=["task=semslam", f"task.scene={SCENE}", f"task.frames={FRAMES}",
-                                             "task.progress=false"])
+                                             "task.progress=false", *extra])
     _, frames, indices = scene_frames(cfg)
     source = instantiate(cfg.labels.source)
     load_before = os.getloadavg()
@@ -36,24 +42,32 @@ def run() -> dict:
     wall = time.perf_counter() - started
     load_after = os.getloadavg()
     records = outcome.records[1:]
-    track_ms = statistics.median(1000 * r.track_seconds for r in records)
     mapped = [1000 * r.map_seconds for r in records if r.mapped]
-    map_ms = statistics.median(mapped) if mapped else 0.0
-    per_frame = statistics.median(1000 * (r.track_seconds + r.map_seconds) for r in records)
-    fps = len(outcome.records) / outcome.seconds
-    fps_after_first = len(records) / sum(r.track_seconds + r.map_seconds for r in records)
     comparison, _ = ate_of(outcome, "none")
-    ate = None if comparison is None else comparison.report["ate_rmse"]
-    first_s = outcome.records[0].map_seconds
-    summary = [f"{FRAMES} frames of {SCENE} at {cfg.mapper.image_size[1]}x{cfg.mapper.image_size[0]}: {fps:.2f} "
-               f"frames/s with the first frame's mapping ({first_s:.1f} s), {fps_after_first:.2f} frames/s after it "
-               f"(goal 1 frame/s)",
-               f"tracking median {track_ms:.0f} ms/frame; mapping median {map_ms:.0f} ms per mapping "
-               f"(every {cfg.mapper.mapping.every} frames); tracking + mapping median {per_frame:.0f} ms/frame",
-               f"ATE {'-' if ate is None else f'{100 * ate:.1f} cm'}, tracking failures "
-               f"{sum(r.failed for r in outcome.records)}; load average {load_before[0]:.2f} -> {load_after[0]:.2f}"]
-    return {"frames": FRAMES, "scene": SCENE, "fps": round(fps, 3), "fps_after_first": round(fps_after_first, 3),
-            "first_mapping_s": round(first_s, 2), "tracking_ms_median": round(track_ms, 1),
-            "mapping_ms_median": round(map_ms, 1), "frame_ms_median": round(per_frame, 1),
-            "wall_s": round(wall, 1), "ate_rmse": ate, "goal_fps": 1.0,
-            "load_average": [round(load_before[0], 2), round(load_after[0], 2)], "summary": summary}
+    return {"fps": round(len(outcome.records) / outcome.seconds, 3),
+            "fps_after_first": round(len(records) / sum(r.track_seconds + r.map_seconds for r in records), 3),
+            "first_mapping_s": round(outcome.records[0].map_seconds, 2),
+            "tracking_ms_median": round(statistics.median(1000 * r.track_seconds for r in records), 1),
+            "mapping_ms_median": round(statistics.median(mapped) if mapped else 0.0, 1),
+            "frame_ms_median": round(statistics.median(1000 * (r.track_seconds + r.map_seconds) for r in records), 1),
+            "wall_s": round(wall, 1), "ate_rmse": None if comparison is None else comparison.report["ate_rmse"],
+            "failures": sum(r.failed for r in outcome.records), "every": int(cfg.mapper.mapping.every),
+            "size": list(cfg.mapper.image_size),
+            "load_average": [round(load_before[0], 2), round(load_after[0], 2)]}
+
+
+def run() -> dict:
+    default, orb = measure([]), measure(ORB_GUESS)
+
+    def lines(name: str, m: dict) -> list[str]:
+        ate = "-" if m["ate_rmse"] is None else f"{100 * m['ate_rmse']:.1f} cm"
+        return [f"{name}: {FRAMES} frames of {SCENE} at {m['size'][1]}x{m['size'][0]}: {m['fps']:.2f} frames/s with "
+                f"the first frame's mapping ({m['first_mapping_s']:.1f} s), {m['fps_after_first']:.2f} frames/s after "
+                f"it (goal 1 frame/s)",
+                f"  tracking median {m['tracking_ms_median']:.0f} ms/frame; mapping median {m['mapping_ms_median']:.0f} "
+                f"ms per mapping (every {m['every']} frames); tracking + mapping median {m['frame_ms_median']:.0f} "
+                f"ms/frame; ATE {ate}, tracking failures {m['failures']}; load average {m['load_average'][0]:.2f} -> "
+                f"{m['load_average'][1]:.2f}"]
+
+    summary = lines("defaults", default) + lines("guess=orb with a 1 cm / 0.5 degree prior", orb)
+    return {"frames": FRAMES, "scene": SCENE, **default, "goal_fps": 1.0, "orb_guess": orb, "summary": summary}

@@ -72,6 +72,8 @@ tracking:                # poses=semslam: each new frame's pose, the field froze
   gradient_step: 0.01    # ours: metres of the central differences of optimizer gauss_newton
   prior_translation: 0.0 # ours: gauss_newton's motion prior around the guess, standard deviation in metres (0: none)
   prior_rotation_deg: 0.0
+  guess: constant_velocity # constant_velocity (SNI-SLAM) | orb (ours: our ORB front end's frame-to-frame motion on the
+                         # full-size frames, ~30 ms a frame, moves the last pose; constant velocity where ORB has none)
   max_loss_growth: 1.5   # ours: ... or its loss is over 1.5x the median of the last ten tracked frames (the map is lost)
 mapping:
   first_iterations: 100  # ours (SNI-SLAM: 1000 on the first frame)

@@ -265,3 +265,32 @@ def test_the_motion_prior_is_a_gaussian_on_the_pose_around_the_guess():
     moved = with_prior(empty, guess @ offset([0.02, 0.0, 0.0], 0.0), guess, precision)
     assert moved.cost == pytest.approx(0.5 * 400.0 * 0.02 ** 2, rel=1e-6)
     assert moved.g.tolist() == pytest.approx([400.0 * 0.02, 0, 0, 0, 0, 0], abs=1e-5)  # float32 poses
+
+
+def test_a_given_motion_moves_the_last_pose_into_the_guess(monkeypatch):
+    """mapper.tracking.guess=orb: the tracker starts from the last pose moved by the motion the caller gives, and a
+    frame without one falls back to the constant-velocity guess; a frame that fails keeps the guess it was given."""
+    import semmap.neural.online as online_module
+    from semmap.neural.tracking import TrackResult
+
+    guesses = []
+
+    def fake_track(field, view, T_guess, *args):
+        guesses.append(T_guess.clone())
+        return TrackResult(T_guess.clone(), len(guesses) == 3, "planted", 1.0, 1.0, 0.0, 0.0)
+
+    monkeypatch.setattr(online_module, "track_view", fake_track)
+    slam = OnlineSLAM(SemanticField([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], 3, channels=2), Sampling(), LossWeights(),
+                      MappingSettings(first_iterations=0, iterations=0), TrackingSettings(guess="orb"))
+    view = FieldView(torch.rand(3, 8, 8), torch.ones(8, 8), torch.full((3, 8, 8), 1 / 3), torch.ones(8, 8, dtype=bool),
+                     torch.tensor([[8.0, 0, 4], [0, 8.0, 4], [0, 0, 1]]), torch.eye(4))
+    T0, motion = offset([0.5, -1.0, 2.0], 30.0), offset([0.02, 0.0, -0.01], 8.0)
+    slam.step(view, T0)
+    first = slam.step(view, motion=motion)
+    assert torch.allclose(guesses[0], T0 @ motion, atol=1e-6) and torch.allclose(first.T_wc, T0 @ motion, atol=1e-6)
+    slam.step(view)  # no motion: the constant-velocity guess carries the last step on
+    assert torch.allclose(guesses[1], T0 @ motion @ motion, atol=1e-5)
+    failed = slam.step(view, motion=motion)
+    assert failed.failed and torch.allclose(failed.T_wc, guesses[2], atol=1e-6)
+    with pytest.raises(ValueError, match="tracking guess"):
+        TrackingSettings(guess="imu")

@@ -138,6 +138,7 @@ def test_real_seven_scenes_frames_without_labels(tmp_path):
     root = shared_path("7scenes_tsdf_fusion_python", "data")
     result = run_main("evaluate.py", ["task=semslam", "data=frames", f"data.root={root}", "labels=none",
                                       "task.frames=8", *FIELD, "mapper.tracking.optimizer=gauss_newton",
+                                      "mapper.tracking.guess=orb",
                                       "task.mesh=false", f"output_dir={tmp_path}"])
     assert result.code == 0, result.stderr[-3000:]
     report = json.loads((tmp_path / "report.json").read_text())
@@ -145,6 +146,23 @@ def test_real_seven_scenes_frames_without_labels(tmp_path):
     assert report["miou"] is None and report["input_miou"] is None  # no labels: no semantic figure
     assert math.isfinite(report["ate_rmse"]) and report["ate"]["matched"] == 8  # against the dataset's poses
     assert math.isfinite(report["depth_l1"])
+
+
+def test_the_orb_guess_gives_real_frames_their_motion(seven_scenes):
+    """mapper.tracking.guess=orb on 12 real 7-Scenes frames: no motion for the first frame, then each frame's motion
+    since the last is the ground truth's within a centimetre and half a degree."""
+    from semmap.geometry.se3 import invert
+    from semmap.tasks.semslam_online import MotionFromOrb
+    from semmap.neural.tracking import pose_change
+
+    motions = MotionFromOrb(max_depth=8.0)
+    frames = [seven_scenes[i] for i in range(12)]
+    given = [motions.step(f) for f in frames]
+    assert given[0] is None and all(m is not None for m in given[1:])
+    for before, after, motion in zip(frames, frames[1:], given[1:]):
+        truth = (invert(before.T_wc.double()) @ after.T_wc.double()).float()
+        metres, degrees = pose_change(motion, truth)
+        assert metres < 0.01 and degrees < 0.5, (after.frame_id, metres, degrees)
 
 
 def test_a_diverging_run_stops_cleanly_and_keeps_the_last_checkpoint(synthetic, tmp_path, monkeypatch):

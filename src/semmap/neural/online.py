@@ -112,8 +112,11 @@ class OnlineSLAM:
         first = good[-min(max(window, 1) + 1, len(good))]
         return constant_velocity(first.T_wc, good[-1].T_wc, good[-1].index - first.index, last)
 
-    def step(self, view: FieldView, T_given: Tensor | None = None, heldout: bool = False) -> FrameRecord:
-        """Track (or take T_given), then map when it is time; view.T_wc is not read."""
+    def step(self, view: FieldView, T_given: Tensor | None = None, heldout: bool = False,
+             motion: Tensor | None = None) -> FrameRecord:
+        """Track (or take T_given), then map when it is time; view.T_wc is not read. motion (4,4): the camera's
+        motion since the last frame from another tracker (T_last^-1 T_this), which makes the guess the last pose
+        moved by it instead of the constant-velocity guess."""
         index = len(self.records)
         record = FrameRecord(index, view.name, torch.eye(4), heldout=heldout)
         if T_given is not None:
@@ -124,8 +127,9 @@ class OnlineSLAM:
             raise SemmapError(f"frame {view.name} has no pose and tracking is off")
         else:
             started = time.perf_counter()
+            guess = self.guess() if motion is None else self.records[-1].T_wc @ motion.to(torch.float32)
             try:
-                result: TrackResult = track_view(self.field, view, self.guess(), self.tracking, self.weights,
+                result: TrackResult = track_view(self.field, view, guess, self.tracking, self.weights,
                                                  self.sampling, self.generator)
             except FloatingPointError as error:
                 raise FieldDiverged(f"frame {view.name} (index {index}): {error}") from None
@@ -140,7 +144,7 @@ class OnlineSLAM:
                 typical = float(torch.tensor(recent).median())
                 growth = self.tracking.max_loss_growth
                 if result.loss_tracked > growth * typical:
-                    record.T_wc, record.failed = self.guess(), True
+                    record.T_wc, record.failed = guess, True
                     record.reason = (f"the tracked loss {result.loss_tracked:.4f} is over {growth:g}x "
                                      f"the recent median {typical:.4f}: the map is lost")
         self.records.append(record)

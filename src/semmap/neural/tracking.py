@@ -21,6 +21,7 @@ from semmap.utils.probabilities import predicted_labels
 
 MODES = ("surface", "render")
 OPTIMIZERS = ("adam", "gauss_newton")
+GUESSES = ("constant_velocity", "orb")
 
 
 @dataclass(frozen=True)
@@ -40,7 +41,9 @@ class TrackingSettings:
     step alone). optimizer 'gauss_newton' (mode surface only) minimises the same surface loss by damped Gauss-Newton
     steps (gauss_newton.py; `iterations` field queries, spatial gradients by central differences of
     `gradient_step` metres) instead of Adam, with a Gaussian motion prior of standard deviations `prior_translation`
-    metres and `prior_rotation_deg` degrees around the guess (0: none). The defaults here are SNI-SLAM's where it gives one; configs/mapper/default.yaml holds ours for the CPU."""
+    metres and `prior_rotation_deg` degrees around the guess (0: none). guess 'orb': the caller gives each frame's
+motion from an ORB front end (tasks/semslam_online.py), and the guess is the last pose moved by it (constant
+velocity where the front end has none). The defaults here are SNI-SLAM's where it gives one; configs/mapper/default.yaml holds ours for the CPU."""
 
     mode: str = "surface"
     optimizer: str = "adam"
@@ -64,6 +67,11 @@ class TrackingSettings:
     gradient_step: float = 0.01
     prior_translation: float = 0.0
     prior_rotation_deg: float = 0.0
+    guess: str = "constant_velocity"
+
+    def __post_init__(self):
+        if self.guess not in GUESSES:
+            raise ValueError(f"tracking guess must be one of {', '.join(GUESSES)}, got {self.guess!r}")
 
 
 @dataclass

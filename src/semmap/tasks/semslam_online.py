@@ -107,6 +107,29 @@ def scene_frames(cfg: DictConfig):
     return scene, frames, indices
 
 
+class MotionFromOrb:
+    """mapper.tracking.guess=orb: our ORB RGB-D front end runs beside the field tracker on the full-size frames, and
+    each frame's guess is the last tracked pose moved by ORB's motion since the last frame (T_last^-1 T_this in
+    ORB's own map, anchored nowhere: no ground truth is read). None where ORB has no pose for either frame or
+    started a new map between them; the loop then falls back to the constant-velocity guess."""
+
+    def __init__(self, max_depth: float):
+        from semmap.tracking.orb import OrbTracker
+
+        self.stream = OrbTracker(max_depth=max_depth, anchor="identity").open()
+        self.last: torch.Tensor | None = None
+        self.last_segment = -1
+
+    def step(self, frame: RGBDFrame) -> torch.Tensor | None:
+        T = self.stream.step(frame)
+        segment = self.stream.frame_segment[-1] if self.stream.frame_segment else -1
+        motion = None
+        if T is not None and self.last is not None and segment == self.last_segment:
+            motion = (torch.linalg.inv(self.last) @ T).to(torch.float32)
+        self.last, self.last_segment = (T.double() if T is not None else None), segment
+        return motion
+
+
 @dataclass
 class OnlineOutcome:
     """What one run leaves: the field, every frame's record, the held-out views at their tracked poses, the
@@ -157,6 +180,7 @@ def run_online(cfg: DictConfig, frames, indices: list[int], label_source, *, wei
                                                         feature_dim=feature_dim)
     slam = OnlineSLAM(field, sampling, weights, mapping, None if fixed is not None else tracking,
                       float(m.grid_lr), float(m.network_lr), int(cfg.seed or 0))
+    motions = MotionFromOrb(float(cfg.data.max_depth)) if fixed is None and tracking.guess == "orb" else None
     truth, stamps, heldout = [], [], []
     started, busy = time.perf_counter(), 0.0
     bar = tqdm(indices, desc=desc, unit="frame", disable=not progress)
@@ -173,7 +197,10 @@ def run_online(cfg: DictConfig, frames, indices: list[int], label_source, *, wei
             truth.append(frame.T_wc)
             stamps.append(float(frame.timestamp))
             t0 = time.perf_counter()
-            record = slam.step(view, T_given, held)
+            motion = motions.step(frame) if motions is not None else None
+            orb_seconds = time.perf_counter() - t0
+            record = slam.step(view, T_given, held, motion)
+            record.track_seconds += orb_seconds if record.tracked else 0.0
             busy += time.perf_counter() - t0
             if held:
                 heldout.append(FieldView(view.rgb, view.depth, view.probs, view.labelled, view.K, record.T_wc,

@@ -97,6 +97,7 @@ MAPPER = {
     "bounds": list_of(list_of(number(), length=3), length=2, kind="[[x0, y0, z0], [x1, y1, z1]]", null=True),
     "bounds_margin": nonnegative, "eval_scale": open_fraction, "min_opacity": fraction, "log_images": integer(0),
     "mesh_resolution": positive, "online_margin": nonnegative,
+    "tracking.guess": choice("constant_velocity", "orb"),
     "tracking.iterations": integer(0), "tracking.mode": choice("surface", "render"),
     "tracking.optimizer": choice("adam", "gauss_newton"), "tracking.gradient_step": positive,
     "tracking.prior_translation": nonnegative, "tracking.prior_rotation_deg": nonnegative, "tracking.pixels": count, "tracking.patches": count,
