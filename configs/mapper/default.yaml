@@ -5,7 +5,8 @@ defaults:
   - _self_
 
 fusion: cross_self       # cross_self (the paper: cross- then self-attention) | cross | concat (no attention)
-grid: planes             # planes (tri-planes; ours for the CPU) | dense (3D volumes, memory ~ size^3)
+grid: planes             # planes (tri-planes summed, as SNI-SLAM; ours for the CPU) | planes_product (multiplied, as
+                         # K-Planes) | dense (3D volumes, memory ~ size^3)
 field:
   _target_: semmap.neural.field.SemanticField
   _partial_: true        # the task adds the scene bounds, the class count and the feature width
@@ -75,6 +76,8 @@ tracking:                # poses=semslam: each new frame's pose, the field froze
   guess: constant_velocity # constant_velocity (SNI-SLAM) | orb (ours: our ORB front end's frame-to-frame motion on the
                          # full-size frames, ~30 ms a frame, moves the last pose; constant velocity where ORB has none)
   max_loss_growth: 1.5   # ours: ... or its loss is over 1.5x the median of the last ten tracked frames (the map is lost)
+  agree_translation: 0.02 # ours: with guess=orb, a frame over max_loss_growth is kept when its tracked pose is within
+  agree_rotation_deg: 1.0 # 2 cm / 1 degree of ORB's guess (two trackers agree: the view met thin map, the track holds)
 mapping:
   first_iterations: 100  # ours (SNI-SLAM: 1000 on the first frame)
   iterations: 12         # ours (SNI-SLAM: 15); the Gauss-Newton tracker left time for 12 instead of 8 at ~1 frame/s

@@ -294,3 +294,31 @@ def test_a_given_motion_moves_the_last_pose_into_the_guess(monkeypatch):
     assert failed.failed and torch.allclose(failed.T_wc, guesses[2], atol=1e-6)
     with pytest.raises(ValueError, match="tracking guess"):
         TrackingSettings(guess="imu")
+
+
+def test_a_loss_over_the_limit_is_kept_where_the_motion_tracker_agrees(monkeypatch):
+    """guess=orb: the tracked loss doubles at frame 4 (the view meets thinly mapped space); where the tracked pose
+    stays within agree_translation / agree_rotation_deg of the guess the frame is kept, and where it moved further
+    the map is lost as before."""
+    import semmap.neural.online as online_module
+    from semmap.neural.tracking import TrackResult
+
+    losses = iter([1.0] * 3 + [2.0] * 2)
+    nudges = iter([0.0] * 4 + [0.05])  # metres the tracker moves the pose from its guess
+
+    def fake_track(field, view, T_guess, *args):
+        T = T_guess.clone()
+        T[0, 3] += next(nudges)
+        return TrackResult(T, False, "", 3.0, next(losses), 0.0, 0.0)
+
+    monkeypatch.setattr(online_module, "track_view", fake_track)
+    slam = OnlineSLAM(SemanticField([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], 3, channels=2), Sampling(), LossWeights(),
+                      MappingSettings(first_iterations=0, iterations=0),
+                      TrackingSettings(guess="orb", agree_translation=0.02, agree_rotation_deg=1.0))
+    view = FieldView(torch.rand(3, 8, 8), torch.ones(8, 8), torch.full((3, 8, 8), 1 / 3), torch.ones(8, 8, dtype=bool),
+                     torch.tensor([[8.0, 0, 4], [0, 8.0, 4], [0, 0, 1]]), torch.eye(4))
+    slam.step(view, torch.eye(4))
+    motion = offset([0.01, 0.0, 0.0], 1.0)
+    records = [slam.step(view, motion=motion) for _ in range(5)]
+    assert [r.failed for r in records] == [False] * 4 + [True]
+    assert "the map is lost" in records[4].reason

@@ -13,7 +13,7 @@ from semmap.neural.bounds import bounds_from_views, check_bounds
 from semmap.neural.decoders import Decoders, sdf_density
 from semmap.neural.field import SemanticField, render_rays
 from semmap.neural.fusion import Fusion, SelfAttention, ShapeFeatures, cross_attention, token_scores, weighted_tokens
-from semmap.neural.grids import FeatureGrid, normalise, sample_volume
+from semmap.neural.grids import FeatureGrid, normalise, sample_plane_sets, sample_volume
 from semmap.neural.losses import LossWeights, as_patches, l1_ssim, sdf_terms
 from semmap.neural.optimise import Sampling, step_losses
 from semmap.neural.rays import box_range, ray_samples
@@ -86,6 +86,27 @@ def test_planes_grid_reproduces_linear_field():
         assert torch.allclose(grid(p), linear_field(p), atol=1e-5)
         corners = torch.tensor([lo, hi, [2.0, 0.0, 0.5]])
         assert torch.allclose(grid(corners), linear_field(corners), atol=1e-5)
+
+
+def test_product_planes_multiply_the_three_lookups():
+    """kind planes_product: a field a(x) b(y) c(z) of one linear factor per axis, stored on the planes (xy holds a(x),
+    xz holds c(z), yz holds b(y)), is reproduced exactly; it starts near one."""
+    lo, hi = (0.0, 0.0, 0.0), (2.0, 1.0, 0.5)
+    grid = FeatureGrid(torch.tensor(lo), torch.tensor(hi), 0.25, 1, kind="planes_product")
+    assert abs(float(grid.data.mean()) - 1.0) < 0.01
+    R = grid.data.shape[-1]
+    x, y, z = (torch.linspace(lo[a], hi[a], R) for a in range(3))
+    data = torch.ones(3, 1, R, R)
+    data[0, 0] = (1.0 + 0.5 * x)[None, :].expand(R, R)   # xy plane: rows y, columns x -> a(x)
+    data[1, 0] = (2.0 - z)[:, None].expand(R, R)         # xz plane: rows z, columns x -> c(z)
+    data[2, 0] = (0.5 + 3.0 * y)[:, None].expand(R, R).T  # yz plane: rows z, columns y -> b(y)
+    with torch.no_grad():
+        grid.data.copy_(data)
+        p = points_in(lo, hi, 200, seed=2)
+        expected = (1.0 + 0.5 * p[:, 0]) * (0.5 + 3.0 * p[:, 1]) * (2.0 - p[:, 2])
+        assert torch.allclose(grid(p)[:, 0], expected, atol=1e-5)
+        sets = sample_plane_sets([grid.data, grid.data], normalise(p, grid.lo, grid.hi), "planes_product")
+        assert all(torch.allclose(part[:, 0], expected, atol=1e-5) for part in sets)
 
 
 def test_normalise_and_grid_kind():

@@ -24,16 +24,26 @@ def sample_volume(volume: Tensor, x: Tensor) -> Tensor:
     return out.reshape(volume.shape[0], -1).T
 
 
-def sample_planes(planes: Tensor, x: Tensor) -> Tensor:
+PLANE_KINDS = ("planes", "planes_product")  # how the three lookups combine: sum (ESLAM, SNI-SLAM) | product (K-Planes)
+
+
+def combine_planes(lookups: Tensor, kind: str, dim: int) -> Tensor:
+    """The three plane lookups along `dim` summed ('planes') or multiplied ('planes_product')."""
+    return lookups.prod(dim=dim) if kind == "planes_product" else lookups.sum(dim=dim)
+
+
+def sample_planes(planes: Tensor, x: Tensor, kind: str = "planes") -> Tensor:
     """Tri-plane lookup: planes (3,C,R,R) for the xy, xz and yz planes, x (N,3) in [-1,1] -> (N,C), the sum of
-    the three bilinear lookups (ESLAM's and SNI-SLAM's rule)."""
+    the three bilinear lookups (ESLAM's and SNI-SLAM's rule) or, kind 'planes_product', their product (K-Planes':
+    a feature is large only where all three planes agree, so a surface's trace on one plane does not reappear
+    everywhere along the axis it is shared over)."""
     coords = torch.stack([x[:, [0, 1]], x[:, [0, 2]], x[:, [1, 2]]])  # (3,N,2)
     out = F.grid_sample(planes, coords[:, :, None, :].to(planes.dtype), mode="bilinear", padding_mode="border",
                         align_corners=True)  # (3,C,N,1)
-    return out[..., 0].sum(dim=0).T
+    return combine_planes(out[..., 0], kind, 0).T
 
 
-def sample_plane_sets(plane_sets: list[Tensor], x: Tensor) -> list[Tensor]:
+def sample_plane_sets(plane_sets: list[Tensor], x: Tensor, kind: str = "planes") -> list[Tensor]:
     """Several tri-plane sets of one shape, each (3,C,R,R), at the same points x (N,3) in [-1,1] -> one (N,C) per
     set, as sample_planes gives it, from a single grid_sample over all their planes (its CPU backward shares out
     the work by plane: nine or six planes keep two threads busier than three)."""
@@ -42,8 +52,8 @@ def sample_plane_sets(plane_sets: list[Tensor], x: Tensor) -> list[Tensor]:
     planes = torch.cat(plane_sets) if n > 1 else plane_sets[0]
     out = F.grid_sample(planes, coords.repeat(n, 1, 1, 1).to(planes.dtype), mode="bilinear", padding_mode="border",
                         align_corners=True)  # (3n,C,N,1)
-    summed = out[..., 0].reshape(n, 3, *out.shape[1:3]).sum(dim=1)  # (n,C,N)
-    return [part.T for part in summed]
+    combined = combine_planes(out[..., 0].reshape(n, 3, *out.shape[1:3]), kind, 1)  # (n,C,N)
+    return [part.T for part in combined]
 
 
 def grouped_lookup(grids: list["FeatureGrid"], points_w: Tensor) -> list[Tensor]:
@@ -52,15 +62,15 @@ def grouped_lookup(grids: list["FeatureGrid"], points_w: Tensor) -> list[Tensor]
     groups: dict[tuple, list[int]] = {}
     for i, grid in enumerate(grids):
         key = (grid.kind, tuple(grid.data.shape), tuple(grid.lo.tolist()), tuple(grid.hi.tolist()))
-        groups.setdefault(key if grid.kind == "planes" else (i,), []).append(i)
+        groups.setdefault(key if grid.kind in PLANE_KINDS else (i,), []).append(i)
     out: list[Tensor | None] = [None] * len(grids)
     for members in groups.values():
         first = grids[members[0]]
-        if first.kind != "planes":
+        if first.kind not in PLANE_KINDS:
             out[members[0]] = first(points_w)
             continue
         x = normalise(points_w, first.lo, first.hi)
-        for i, feature in zip(members, sample_plane_sets([grids[i].data for i in members], x)):
+        for i, feature in zip(members, sample_plane_sets([grids[i].data for i in members], x, first.kind)):
             out[i] = feature
     return out
 
@@ -73,13 +83,15 @@ def cells(extent: float, resolution: float) -> int:
 class FeatureGrid(nn.Module):
     """One scale: a grid of `channels` features over the box [lo, hi] at `resolution` metres per cell.
 
-    kind 'planes': three axis planes (memory grows with the square of the size); 'dense': a 3D volume."""
+    kind 'planes': three axis planes (memory grows with the square of the size), their lookups summed;
+    'planes_product': the same planes multiplied (initialised near one, so the product starts near one); 'dense': a
+    3D volume."""
 
     def __init__(self, lo: Tensor, hi: Tensor, resolution: float, channels: int, kind: str = "planes",
                  init_std: float = 0.01):
         super().__init__()
-        if kind not in ("planes", "dense"):
-            raise ValueError(f"grid kind must be 'planes' or 'dense', got {kind!r}")
+        if kind not in (*PLANE_KINDS, "dense"):
+            raise ValueError(f"grid kind must be one of {', '.join((*PLANE_KINDS, 'dense'))}, got {kind!r}")
         self.kind, self.resolution = kind, float(resolution)
         self.register_buffer("lo", torch.as_tensor(lo, dtype=torch.float32).clone())
         self.register_buffer("hi", torch.as_tensor(hi, dtype=torch.float32).clone())
@@ -90,12 +102,12 @@ class FeatureGrid(nn.Module):
         else:  # square planes of the largest side, so the three fit one tensor
             r = max(nx, ny, nz)
             shape = (3, channels, r, r)
-        self.data = nn.Parameter(torch.randn(shape) * init_std)
+        self.data = nn.Parameter(torch.randn(shape) * init_std + (1.0 if kind == "planes_product" else 0.0))
 
     def forward(self, points_w: Tensor) -> Tensor:
         """points_w (N,3) world metres -> (N,C)."""
         x = normalise(points_w, self.lo, self.hi)
-        return sample_volume(self.data, x) if self.kind == "dense" else sample_planes(self.data, x)
+        return sample_volume(self.data, x) if self.kind == "dense" else sample_planes(self.data, x, self.kind)
 
 
 class MultiScaleGrid(nn.Module):

@@ -15,7 +15,7 @@ from semmap.neural.batch import FieldView, sample_patches
 from semmap.neural.field import SemanticField
 from semmap.neural.losses import LossWeights
 from semmap.neural.optimise import Sampling, make_optimizer, step_losses
-from semmap.neural.tracking import TrackingSettings, TrackResult, constant_velocity, track_view
+from semmap.neural.tracking import TrackingSettings, TrackResult, constant_velocity, pose_change, track_view
 
 SELECTIONS = ("recent", "random")
 
@@ -143,7 +143,7 @@ class OnlineSLAM:
             if not record.failed and len(recent) >= 3:
                 typical = float(torch.tensor(recent).median())
                 growth = self.tracking.max_loss_growth
-                if result.loss_tracked > growth * typical:
+                if result.loss_tracked > growth * typical and not self.agrees_with_motion(result.T_wc, guess, motion):
                     record.T_wc, record.failed = guess, True
                     record.reason = (f"the tracked loss {result.loss_tracked:.4f} is over {growth:g}x "
                                      f"the recent median {typical:.4f}: the map is lost")
@@ -164,6 +164,15 @@ class OnlineSLAM:
         if record.keyframe:
             self.keyframes.append(posed_view)
         return record
+
+    def agrees_with_motion(self, T_tracked: Tensor, guess: Tensor, motion: Tensor | None) -> bool:
+        """With a motion from another tracker (guess=orb), whether the tracked pose stays within
+        tracking.agree_translation metres and agree_rotation_deg degrees of the guess it gave: two trackers agree,
+        so a loss over the growth limit means the view turned onto thinly mapped space, not that the map is lost."""
+        if motion is None or self.tracking.agree_translation <= 0:
+            return False
+        metres, degrees = pose_change(T_tracked, guess)
+        return metres <= self.tracking.agree_translation and degrees <= self.tracking.agree_rotation_deg
 
     def map(self, views: list[FieldView], iterations: int, name: str, index: int) -> float:
         """`iterations` steps on the views' patches -> the last total loss; FieldDiverged on a non-finite one."""

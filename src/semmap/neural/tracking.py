@@ -43,7 +43,8 @@ class TrackingSettings:
     `gradient_step` metres) instead of Adam, with a Gaussian motion prior of standard deviations `prior_translation`
     metres and `prior_rotation_deg` degrees around the guess (0: none). guess 'orb': the caller gives each frame's
 motion from an ORB front end (tasks/semslam_online.py), and the guess is the last pose moved by it (constant
-velocity where the front end has none). The defaults here are SNI-SLAM's where it gives one; configs/mapper/default.yaml holds ours for the CPU."""
+velocity where the front end has none); a frame over the loss-growth limit is then kept when its tracked pose lies within
+`agree_translation` metres and `agree_rotation_deg` degrees of that guess (0: never). The defaults here are SNI-SLAM's where it gives one; configs/mapper/default.yaml holds ours for the CPU."""
 
     mode: str = "surface"
     optimizer: str = "adam"
@@ -68,6 +69,8 @@ velocity where the front end has none). The defaults here are SNI-SLAM's where i
     prior_translation: float = 0.0
     prior_rotation_deg: float = 0.0
     guess: str = "constant_velocity"
+    agree_translation: float = 0.0
+    agree_rotation_deg: float = 0.0
 
     def __post_init__(self):
         if self.guess not in GUESSES:

@@ -81,11 +81,11 @@ OCCUPANCY = {"prob_hit": number(above=0.5, below=1), "prob_miss": number(above=0
              "occupancy_threshold": number(above=0, below=1)}
 
 MAPPER = {
-    "fusion": choice("concat", "cross", "cross_self"), "grid": choice("planes", "dense"), "field": Section(),
+    "fusion": choice("concat", "cross", "cross_self"), "grid": choice("planes", "planes_product", "dense"), "field": Section(),
     "field.geo_resolutions": list_of(positive, min_len=1, note="metres per cell, one per scale"),
     "field.app_resolutions": list_of(positive, min_len=1, note="metres per cell, one per scale"),
     "field.channels": count, "field.hidden": count, "field.truncation": positive, "field.sdf_unit": positive,
-    "field.alpha_geo": positive, "field.alpha_sem": positive, "field.grid": choice("planes", "dense"),
+    "field.alpha_geo": positive, "field.alpha_sem": positive, "field.grid": choice("planes", "planes_product", "dense"),
     "field.fusion": choice("concat", "cross", "cross_self"),
     "sampling.stratified": count, "sampling.surface": integer(0), "sampling.band": positive,
     "sampling.coarse": integer(2), "sampling.near": positive,
@@ -97,7 +97,8 @@ MAPPER = {
     "bounds": list_of(list_of(number(), length=3), length=2, kind="[[x0, y0, z0], [x1, y1, z1]]", null=True),
     "bounds_margin": nonnegative, "eval_scale": open_fraction, "min_opacity": fraction, "log_images": integer(0),
     "mesh_resolution": positive, "online_margin": nonnegative,
-    "tracking.guess": choice("constant_velocity", "orb"),
+    "tracking.guess": choice("constant_velocity", "orb"), "tracking.agree_translation": nonnegative,
+    "tracking.agree_rotation_deg": nonnegative,
     "tracking.iterations": integer(0), "tracking.mode": choice("surface", "render"),
     "tracking.optimizer": choice("adam", "gauss_newton"), "tracking.gradient_step": positive,
     "tracking.prior_translation": nonnegative, "tracking.prior_rotation_deg": nonnegative, "tracking.pixels": count, "tracking.patches": count,
