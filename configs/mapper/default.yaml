@@ -19,6 +19,7 @@ field:
   alpha_geo: 1.0         # the paper: learnable, initialised in [1, 10] (ours: its low end)
   alpha_sem: 1.0
   grid: ${mapper.grid}
+  geo_grid: null         # ours: the geometry grids' own kind (null: mapper.grid), e.g. planes_product for them alone
   fusion: ${mapper.fusion}
 sampling:
   stratified: 16         # ours (SNI-SLAM: 32 stratified samples per ray); with 512 rays an iteration takes ~100 ms

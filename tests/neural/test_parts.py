@@ -568,3 +568,21 @@ def test_lookups_follow_the_optimisers_updates():
         after = field.grid_tokens(points)[1]
         assert torch.allclose(after, field.rgb(points), atol=1e-6)
         assert not torch.allclose(after, before)
+
+
+def test_the_geometry_grids_can_take_their_own_kind(tmp_path):
+    """field.geo_grid=planes_product: the geometry grids multiply, appearance and semantics still sum; the checkpoint
+    rebuilds the same field and the same outputs."""
+    from semmap.neural.checkpoint import load_field, save_field
+    from semmap.neural.field import SemanticField
+
+    torch.manual_seed(0)
+    field = SemanticField([0.0, 0.0, 0.0], [1.0, 1.0, 0.5], 4, channels=2, geo_resolutions=(0.5, 0.25),
+                          app_resolutions=(0.5, 0.25), geo_grid="planes_product")
+    assert {g.kind for g in field.geo.scales} == {"planes_product"}
+    assert {g.kind for t in (field.rgb, field.sem) for g in t.scales} == {"planes"}
+    loaded, _ = load_field(save_field(tmp_path / "field.ckpt", field))
+    assert {g.kind for g in loaded.geo.scales} == {"planes_product"}
+    p = points_in((0.0, 0.0, 0.0), (1.0, 1.0, 0.5), 50, seed=3)
+    with torch.no_grad():
+        assert torch.allclose(field(p)["sdf"], loaded(p)["sdf"], atol=1e-6)

@@ -86,6 +86,7 @@ MAPPER = {
     "field.app_resolutions": list_of(positive, min_len=1, note="metres per cell, one per scale"),
     "field.channels": count, "field.hidden": count, "field.truncation": positive, "field.sdf_unit": positive,
     "field.alpha_geo": positive, "field.alpha_sem": positive, "field.grid": choice("planes", "planes_product", "dense"),
+    "field.geo_grid": choice("planes", "planes_product", "dense", null=True),
     "field.fusion": choice("concat", "cross", "cross_self"),
     "sampling.stratified": count, "sampling.surface": integer(0), "sampling.band": positive,
     "sampling.coarse": integer(2), "sampling.near": positive,
