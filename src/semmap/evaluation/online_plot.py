@@ -62,9 +62,8 @@ def plot_online_timeline(timeline: FrameTimeline, path: str | Path, title: str =
     ax.legend(fontsize=8, loc="upper left")
     ax = axes[2]
     track_ms, map_ms = timeline.track_seconds * 1000, timeline.map_seconds * 1000
-    later = map_ms[1:]
-    cap = max(float(np.percentile(track_ms + map_ms, 99)) if len(frames) > 1 else 1.0,
-              float(later.max()) if later.size else 1.0) * 1.15
+    later = (track_ms + map_ms)[1:]
+    cap = 1.15 * (float(later.max()) if later.size and later.max() > 0 else 1.0)  # the frames after the first
     ax.bar(frames, track_ms, color="tab:blue", label="tracking")
     ax.bar(frames, np.minimum(map_ms, cap - track_ms), bottom=track_ms, color="tab:orange", label="mapping")
     if len(frames) and track_ms[0] + map_ms[0] > cap:

@@ -96,10 +96,9 @@ def linearise(field, obs, T_wc: Tensor, weights, step: float, delta: float = 0.1
     return Linearised(float(cost), H, g)
 
 
-@torch.no_grad()
-def update(T_wc: Tensor, xi: Tensor) -> Tensor:
-    """T exp(xi) for xi (6,) = [rho, phi] (kornia's se(3) order: translation then rotation)."""
-    return (T_wc.double() @ Se3.exp(xi.double()[None]).matrix()[0]).to(T_wc.dtype)
+def se3_update(T: Tensor, rho: Tensor, phi: Tensor) -> Tensor:
+    """T (4,4) moved by exp([rho, phi]) in its own (camera) frame: T exp(xi); rho metres, phi a rotation vector."""
+    return T @ Se3.exp(torch.cat([rho, phi])[None]).matrix()[0]
 
 
 def solve(system: Linearised, damping: float) -> Tensor:
@@ -154,7 +153,8 @@ def track_gauss_newton(field, obs, T_guess: Tensor, weights, iterations: int, st
     for _ in range(iterations):
         if not torch.isfinite(current.H).all() or not torch.isfinite(current.g).all():
             raise FloatingPointError("the tracking system is not finite")
-        candidate_T = update(T, limited(solve(current, damping), max_translation, math.radians(max_rotation_deg)))
+        xi = limited(solve(current, damping), max_translation, math.radians(max_rotation_deg))
+        candidate_T = se3_update(T.double(), xi[:3], xi[3:]).to(T.dtype)
         candidate = system_at(candidate_T)
         if candidate.cost < current.cost:
             T, current, accepted = candidate_T, candidate, accepted + 1

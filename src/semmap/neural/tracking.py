@@ -13,7 +13,7 @@ from torch import Tensor
 from semmap.geometry.se3 import invert, rotation_angle
 from semmap.neural.batch import FieldView, RayBatch, sample_patches
 from semmap.neural.field import SemanticField
-from semmap.neural.gauss_newton import prior_precision, track_gauss_newton
+from semmap.neural.gauss_newton import prior_precision, se3_update, track_gauss_newton
 from semmap.neural.losses import LossWeights
 from semmap.neural.optimise import Sampling, step_losses
 from semmap.utils.probabilities import predicted_labels
@@ -107,11 +107,6 @@ def constant_velocity(T_prev2: Tensor | None, T_prev: Tensor, frames: int = 1, T
         else:
             step = Se3.exp(Se3.from_matrix(relative[None]).log() / frames).matrix()[0]
         return (last.double() @ step).to(last.dtype)
-
-
-def se3_update(T: Tensor, rho: Tensor, phi: Tensor) -> Tensor:
-    """T (4,4) moved by exp([rho, phi]) in its own (camera) frame: T exp(xi); rho metres, phi a rotation vector."""
-    return T @ Se3.exp(torch.cat([rho, phi])[None]).matrix()[0]
 
 
 def pose_change(T_a: Tensor, T_b: Tensor) -> tuple[float, float]:

@@ -25,7 +25,7 @@ from semmap.classes import NUM_CLASSES
 from semmap.errors import ConfigError, SemmapError
 from semmap.evaluation.online_plot import FrameTimeline
 from semmap.evaluation.trajectory import TrajectoryEvaluationError, compare_trajectories
-from semmap.geometry.se3 import rigid_problem
+from semmap.geometry.se3 import invert, rigid_problem
 from semmap.neural.batch import FieldView
 from semmap.neural.bounds import bounds_from_views, check_bounds
 from semmap.neural.evaluate import ViewScores, resized_view, score_views
@@ -125,7 +125,7 @@ class MotionFromOrb:
         segment = self.stream.frame_segment[-1] if self.stream.frame_segment else -1
         motion = None
         if T is not None and self.last is not None and segment == self.last_segment:
-            motion = (torch.linalg.inv(self.last) @ T).to(torch.float32)
+            motion = (invert(self.last) @ T.double()).to(torch.float32)
         self.last, self.last_segment = (T.double() if T is not None else None), segment
         return motion
 
