@@ -61,6 +61,7 @@ def test_a_planted_offset_is_recovered(field_and_views, frame, optimizer):
     result = track_view(field, view, guess, settings, LossWeights(), SAMPLING, torch.Generator().manual_seed(1))
     after_m, after_deg = pose_change(result.T_wc, view.T_wc)
     assert not result.failed, result.reason
+    assert not result.T_wc.requires_grad  # a pose with a graph breaks every later mapping step that reads it
     assert result.loss_tracked < 0.8 * result.loss_guess
     assert before_m > 0.035 and before_deg > 1.9
     assert after_m < 0.4 * before_m and after_m < 0.015, (before_m, after_m)
@@ -322,3 +323,19 @@ def test_a_loss_over_the_limit_is_kept_where_the_motion_tracker_agrees(monkeypat
     records = [slam.step(view, motion=motion) for _ in range(5)]
     assert [r.failed for r in records] == [False] * 4 + [True]
     assert "the map is lost" in records[4].reason
+
+
+def test_frames_tracked_by_gauss_newton_are_mapped_over_several_iterations(field_and_views):
+    """A tracked pose enters the keyframe window; each mapping iteration must be able to read it again."""
+    import copy
+
+    field, views = field_and_views
+    slam = OnlineSLAM(copy.deepcopy(field).train(), SAMPLING, LossWeights(),
+                      MappingSettings(first_iterations=2, iterations=3, every=1, window=3, keyframe_every=1, patches=2),
+                      TrackingSettings(optimizer="gauss_newton", iterations=4, pixels=400))
+    for k in range(4):
+        record = slam.step(views[k], views[0].T_wc if k == 0 else None)
+        assert record.mapped and not record.T_wc.requires_grad, (k, record.reason)
+        assert math.isfinite(record.map_loss)
+    assert sum(r.tracked and not r.failed for r in slam.records) >= 2
+    assert pose_change(slam.records[-1].T_wc, views[3].T_wc)[0] < 0.02

@@ -136,6 +136,7 @@ def limited(xi: Tensor, max_translation: float, max_rotation: float) -> Tensor:
     return xi * scale
 
 
+@torch.no_grad()  # kornia's Se3 holds its rotation as a Parameter: a pose built outside no_grad carries a graph
 def track_gauss_newton(field, obs, T_guess: Tensor, weights, iterations: int, step: float = 0.01,
                        damping: float = 1e-3, precision: Tensor | None = None, max_translation: float = 0.02,
                        max_rotation_deg: float = 1.0) -> tuple[Tensor, int]:
