@@ -146,6 +146,8 @@ def test_real_seven_scenes_frames_without_labels(tmp_path):
     assert report["miou"] is None and report["input_miou"] is None  # no labels: no semantic figure
     assert math.isfinite(report["ate_rmse"]) and report["ate"]["matched"] == 8  # against the dataset's poses
     assert math.isfinite(report["depth_l1"])
+    # guess=orb brings its motion prior (mapper.tracking.prior_* null), and the report gives it as resolved
+    assert (report["tracking"]["prior_translation"], report["tracking"]["prior_rotation_deg"]) == (0.01, 0.5)
 
 
 def test_the_orb_guess_gives_real_frames_their_motion(seven_scenes):
@@ -207,6 +209,12 @@ def test_ablation_two_rows_per_table(synthetic, tmp_path):
             assert key in row, (row["name"], key)
         assert math.isfinite(row["ate_rmse"]) and row["fps"] > 0
     assert rows[0]["paper"]["replica_miou"] == 60.51 and rows[4]["paper"]["scannet_ate"] == 13.67
+    # with labels=gt the noise-free row has the settings of 'rgb + sem + depth': one run, shown twice
+    assert rows[2]["same_run_as"] == "losses: rgb + sem + depth"
+    assert {k: rows[2][k] for k in ("miou", "ate_rmse", "depth_l1", "fps")} == \
+        {k: rows[1][k] for k in ("miou", "ate_rmse", "depth_l1", "fps")}
+    assert not any("same_run_as" in r for i, r in enumerate(rows) if i != 2)
+    assert rows[0]["miou"] != rows[1]["miou"] or rows[0]["depth_l1"] != rows[1]["depth_l1"]
     text = (tmp_path / "report.md").read_text()
     for title in ("Table 4", "Table 5", "Table 6", "Fusion"):
         assert title in text

@@ -23,6 +23,7 @@ TITLES = {"losses": "Table 4: loss terms", "noise": "Table 5: noisy segmentation
           "weights": "Table 6: loss-weight presets", "fusion": "Fusion (no table in the paper)"}
 NOISE_ROWS = (("none", None, 0.0), ("gaussian 0.1", "gaussian", 0.1), ("gaussian 0.3", "gaussian", 0.3),
               ("salt-and-pepper 0.1", "salt_pepper", 0.1), ("salt-and-pepper 0.3", "salt_pepper", 0.3))
+FIGURES = ("miou", "input_miou", "depth_l1", "psnr", "fps", "tracking_failures", "params", "ate_rmse")
 PRESETS = ("balanced", "semantic_prior", "depth_prior")
 FUSIONS = ("concat", "cross", "cross_self")
 # The paper's own figures (Replica / ScanNet; ATE in the paper's unstated unit): context, not a target.
@@ -93,6 +94,21 @@ def row_plans(cfg: DictConfig, has_features: bool) -> list[dict]:
     return plans
 
 
+def run_key(cfg: DictConfig, plan: dict, has_features: bool) -> tuple:
+    """What a row's run depends on: its weights (the feature weight only where its labels give features), its label
+    source and its fusion. Rows with one key are one run (with labels=gt, 'rgb + sem + depth', noise 'none',
+    'depth_prior' and 'cross_self' are all the default run)."""
+    weights = plan.get("weights") or settings_from(cfg.mapper)[1]
+    if "noise" in plan:
+        kind, level = plan["noise"]
+        labels, features = ("gt",) if kind is None else ("noisy", kind, level), False
+    else:
+        labels, features = ("gt",) if cfg.labels.name == "gt" else ("labels", cfg.labels.name), has_features
+    if not features:
+        weights = replace(weights, feat=0.0)
+    return repr(weights), labels, plan.get("fusion") or str(cfg.mapper.fusion)
+
+
 def label_source_for(cfg: DictConfig, plan: dict):
     """The run's label source, or for a noise row the ground truth corrupted at that row's level."""
     if "noise" not in plan:
@@ -109,7 +125,7 @@ def markdown(report: dict) -> str:
              "Each row is a whole online run. Ours: rendered-semantics mIoU and depth L1 on held-out frames, ATE "
              "against the dataset's poses. The paper's columns are its Replica and ScanNet figures, on other data "
              "and a GPU: context, not a target. Gaussian noise levels are standard deviations (labels.level); the "
-             "paper calls its level a variance.", ""]
+             "paper calls its level a variance. Rows that would repeat a run with the same settings show that run.", ""]
     for table in dict.fromkeys(r["table"] for r in report["rows"]):
         rows = [r for r in report["rows"] if r["table"] == table]
         headers = ["row", "mIoU (%)", "input mIoU (%)", "ATE (cm)", "depth L1 (cm)", "fps",
@@ -120,7 +136,8 @@ def markdown(report: dict) -> str:
             if r.get("skipped"):
                 body.append([r["name"], f"skipped: {r['skipped']}", "", "", "", "", *paper_cells(p)])
                 continue
-            body.append([r["name"], pct(r["miou"]), pct(r["input_miou"]),
+            name = r["name"] + (f" (the run of {r['same_run_as']})" if r.get("same_run_as") else "")
+            body.append([name, pct(r["miou"]), pct(r["input_miou"]),
                          num(None if r["ate_rmse"] is None else 100 * r["ate_rmse"], 2), num(100 * r["depth_l1"], 2),
                          num(r["fps"], 2), *paper_cells(p)])
         lines += [f"## {TITLES[table]}", "", markdown_table(headers, body), ""]
@@ -155,19 +172,24 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     plans = row_plans(cfg, has_features)
     report = {"task": "semslam_ablation", "scene": scene, "data": cfg.data.name, "labels": cfg.labels.name,
               "poses": cfg.poses.name, "frames": len(indices), "noise_level": "standard deviation", "rows": []}
+    done: dict[tuple, dict] = {}  # run_key -> the row that ran it
     for plan in tqdm(plans, desc="ablation rows", unit="run", disable=not progress):
         row = {"table": plan["table"], "name": plan["name"], "paper": PAPER.get((plan["table"], plan["name"]), {})}
+        key = run_key(cfg, plan, has_features)
         if plan.get("skip"):
             row["skipped"] = plan["skip"]
+        elif key in done:
+            first = done[key]
+            row.update({k: first[k] for k in FIGURES}, same_run_as=f"{first['table']}: {first['name']}")
         else:
             source = label_source_for(cfg, plan)
             outcome = run_online(cfg, frames, indices, source, weights=plan.get("weights"), fusion=plan.get("fusion"),
                                  progress=progress, desc=f"{plan['table']}: {plan['name']}")
             figures = figures_of(outcome, scores_of(outcome, cfg.mapper, False))
             comparison, _ = ate_of(outcome, str(cfg.task.align))
-            row.update({k: figures[k] for k in ("miou", "input_miou", "depth_l1", "psnr", "fps", "tracking_failures",
-                                                "params")},
+            row.update({k: figures[k] for k in FIGURES if k != "ate_rmse"},
                        ate_rmse=None if comparison is None else comparison.report["ate_rmse"])
+            done[key] = row
         report["rows"].append(row)
         write_json_atomic(output_dir / "report.json", report)  # each finished row is kept if a later one fails
     write_text_atomic(output_dir / "report.md", markdown(report))
