@@ -17,8 +17,7 @@ import time
 SCENE, FRAMES = "scene0001_00", 24
 
 
-ORB_GUESS = ["mapper.tracking.guess=orb", "mapper.tracking.prior_translation=0.01",
-             "mapper.tracking.prior_rotation_deg=0.5"]  # ORB's frame-to-frame motion as the guess, held by a prior
+ORB_GUESS = ["mapper.tracking.guess=orb"]  # ORB's frame-to-frame motion as the guess, held by its prior (1 cm, 0.5 deg)
 
 
 def measure(extra: list[str]) -> dict:

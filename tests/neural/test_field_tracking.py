@@ -339,3 +339,12 @@ def test_frames_tracked_by_gauss_newton_are_mapped_over_several_iterations(field
         assert math.isfinite(record.map_loss)
     assert sum(r.tracked and not r.failed for r in slam.records) >= 2
     assert pose_change(slam.records[-1].T_wc, views[3].T_wc)[0] < 0.02
+
+
+def test_the_orb_guess_brings_its_motion_prior_unless_one_is_given():
+    orb = TrackingSettings(guess="orb", prior_translation=None, prior_rotation_deg=None)
+    assert (orb.prior_translation, orb.prior_rotation_deg) == (0.01, 0.5)
+    velocity = TrackingSettings(guess="constant_velocity", prior_translation=None, prior_rotation_deg=None)
+    assert (velocity.prior_translation, velocity.prior_rotation_deg) == (0.0, 0.0)
+    given = TrackingSettings(guess="orb", prior_translation=0.0, prior_rotation_deg=2.0)
+    assert (given.prior_translation, given.prior_rotation_deg) == (0.0, 2.0)

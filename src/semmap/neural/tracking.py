@@ -22,6 +22,9 @@ from semmap.utils.probabilities import predicted_labels
 MODES = ("surface", "render")
 OPTIMIZERS = ("adam", "gauss_newton")
 GUESSES = ("constant_velocity", "orb")
+# The motion prior (metres, degrees) that an ORB guess needs: without it Gauss-Newton moves the good guess to a wrong
+# minimum where the map is thin (scene0001_00: 9.9 cm ATE without, 0.6 cm with)
+ORB_PRIOR = (0.01, 0.5)
 
 
 @dataclass(frozen=True)
@@ -41,7 +44,8 @@ class TrackingSettings:
     step alone). optimizer 'gauss_newton' (mode surface only) minimises the same surface loss by damped Gauss-Newton
     steps (gauss_newton.py; `iterations` field queries, spatial gradients by central differences of
     `gradient_step` metres) instead of Adam, with a Gaussian motion prior of standard deviations `prior_translation`
-    metres and `prior_rotation_deg` degrees around the guess (0: none). guess 'orb': the caller gives each frame's
+    metres and `prior_rotation_deg` degrees around the guess (0: none; None: ORB_PRIOR with guess 'orb', else none).
+    guess 'orb': the caller gives each frame's
 motion from an ORB front end (tasks/semslam_online.py), and the guess is the last pose moved by it (constant
 velocity where the front end has none); a frame over the loss-growth limit is then kept when its tracked pose lies within
 `agree_translation` metres and `agree_rotation_deg` degrees of that guess (0: never). The defaults here are SNI-SLAM's where it gives one; configs/mapper/default.yaml holds ours for the CPU."""
@@ -66,8 +70,8 @@ velocity where the front end has none); a frame over the loss-growth limit is th
     max_translation: float = 0.1
     max_rotation_deg: float = 10.0
     gradient_step: float = 0.01
-    prior_translation: float = 0.0
-    prior_rotation_deg: float = 0.0
+    prior_translation: float | None = 0.0
+    prior_rotation_deg: float | None = 0.0
     guess: str = "constant_velocity"
     agree_translation: float = 0.0
     agree_rotation_deg: float = 0.0
@@ -75,6 +79,9 @@ velocity where the front end has none); a frame over the loss-growth limit is th
     def __post_init__(self):
         if self.guess not in GUESSES:
             raise ValueError(f"tracking guess must be one of {', '.join(GUESSES)}, got {self.guess!r}")
+        for name, orb_value in zip(("prior_translation", "prior_rotation_deg"), ORB_PRIOR):
+            if getattr(self, name) is None:  # frozen: set as the constructor would
+                object.__setattr__(self, name, orb_value if self.guess == "orb" else 0.0)
 
 
 @dataclass

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import resource
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -121,7 +122,8 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     report["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     report["bounds"] = [list(outcome.bounds[0]), list(outcome.bounds[1])]
     report["weights"] = OmegaConf.to_container(cfg.mapper.weights, resolve=True)
-    report["tracking"] = OmegaConf.to_container(cfg.mapper.tracking, resolve=True)
+    report["tracking"] = (asdict(outcome.slam.tracking) if outcome.slam.tracking is not None  # as resolved
+                          else OmegaConf.to_container(cfg.mapper.tracking, resolve=True))
     report["mapping"] = OmegaConf.to_container(cfg.mapper.mapping, resolve=True)
     if t.get("mesh", True):
         files["mesh"] = write_mesh_ply(output_dir / "mesh.ply",
