@@ -6,11 +6,13 @@ defaults:
 
 fusion: cross_self       # cross_self (the paper: cross- then self-attention) | cross | concat (no attention)
 grid: planes             # planes (tri-planes summed, as SNI-SLAM; ours for the CPU) | planes_product (multiplied, as
-                         # K-Planes) | dense (3D volumes, memory ~ size^3)
+                         # K-Planes) | dense (3D volumes, memory ~ size^3); the coarse geometry scale stays a
+                         # volume (field.geo_grid)
 field:
   _target_: semmap.neural.field.SemanticField
   _partial_: true        # the task adds the scene bounds, the class count and the feature width
-  geo_resolutions: [0.24, 0.06]   # SNI-SLAM: geometry planes at 0.24 m and 0.06 m (K = 2 scales)
+  geo_resolutions: [0.12, 0.06]   # K = 2 scales: ours 0.12 m (a dense volume, see geo_grid; SNI-SLAM: planes at
+                                  # 0.24 m), SNI-SLAM's 0.06 m planes
   app_resolutions: [0.24, 0.03]   # SNI-SLAM: colour and semantic planes at 0.24 m and 0.03 m
   channels: 16           # SNI-SLAM: 16 channels per plane
   hidden: 32             # SNI-SLAM: decoder hidden width
@@ -19,7 +21,10 @@ field:
   alpha_geo: 1.0         # the paper: learnable, initialised in [1, 10] (ours: its low end)
   alpha_sem: 1.0
   grid: ${mapper.grid}
-  geo_grid: null         # ours: the geometry grids' own kind (null: mapper.grid), e.g. planes_product for them alone
+  geo_grid: [dense, "${mapper.grid}"] # ours: the geometry grids' kind per scale (null: mapper.grid for all; or one
+                         # kind, e.g. planes_product). A coarse volume beside fine planes: planes alone share each feature
+                         # along an axis and left thin surfaces floating in free space (the 60-frame synthetic room:
+                         # depth L1 3.9 -> 3.2 cm, held-out mIoU 75.7 -> 81.1%, 0.12 m volume: 2.7 M parameters)
   fusion: ${mapper.fusion}
 sampling:
   stratified: 16         # ours (SNI-SLAM: 32 stratified samples per ray); with 512 rays an iteration takes ~100 ms
@@ -72,8 +77,8 @@ tracking:                # poses=semslam: each new frame's pose, the field froze
   max_translation: 0.1   # ours: ... or the pose moves more than 10 cm ...
   max_rotation_deg: 10.0 # ours: ... or 10 degrees from the constant-velocity guess ...
   gradient_step: 0.01    # ours: metres of the central differences of optimizer gauss_newton
-  prior_translation: 0.0 # ours: gauss_newton's motion prior around the guess, standard deviation in metres (0: none)
-  prior_rotation_deg: 0.0
+  prior_translation: null # ours: gauss_newton's motion prior around the guess, standard deviation in metres (0: none;
+  prior_rotation_deg: null # null: 1 cm and 0.5 degrees with guess=orb, which needs it, and none with constant_velocity)
   guess: constant_velocity # constant_velocity (SNI-SLAM) | orb (ours: our ORB front end's frame-to-frame motion on the
                          # full-size frames, ~30 ms a frame, moves the last pose; constant velocity where ORB has none)
   max_loss_growth: 1.5   # ours: ... or its loss is over 1.5x the median of the last ten tracked frames (the map is lost)

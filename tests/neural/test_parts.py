@@ -586,3 +586,27 @@ def test_the_geometry_grids_can_take_their_own_kind(tmp_path):
     p = points_in((0.0, 0.0, 0.0), (1.0, 1.0, 0.5), 50, seed=3)
     with torch.no_grad():
         assert torch.allclose(field(p)["sdf"], loaded(p)["sdf"], atol=1e-6)
+
+
+def test_each_geometry_scale_can_take_its_own_kind(tmp_path):
+    """field.geo_grid=[dense, planes]: a coarse volume beside fine planes; the tokens keep their shape, the coarse
+    scale is a 3D volume of the box at its resolution, and the checkpoint rebuilds both kinds."""
+    from semmap.neural.checkpoint import load_field, save_field
+    from semmap.neural.field import SemanticField
+
+    torch.manual_seed(0)
+    field = SemanticField([0.0, 0.0, 0.0], [1.0, 1.0, 0.5], 4, channels=2, geo_resolutions=(0.5, 0.25),
+                          app_resolutions=(0.5, 0.25), geo_grid=["dense", "planes"])
+    assert [g.kind for g in field.geo.scales] == ["dense", "planes"]
+    assert tuple(field.geo.scales[0].data.shape) == (2, 2, 3, 3)  # (C, z, y, x) vertices of 0.5 m cells
+    p = points_in((0.0, 0.0, 0.0), (1.0, 1.0, 0.5), 50, seed=4)
+    geo, rgb, sem = field.grid_tokens(p)
+    assert geo.shape == rgb.shape == sem.shape == (50, 2, 2)
+    loaded, meta = load_field(save_field(tmp_path / "field.ckpt", field))
+    assert meta["spec"]["geo_grid"] == ["dense", "planes"]
+    assert [g.kind for g in loaded.geo.scales] == ["dense", "planes"]
+    with torch.no_grad():
+        assert torch.allclose(field(p)["sdf"], loaded(p)["sdf"], atol=1e-6)
+    with pytest.raises(ValueError, match="one kind per scale"):
+        SemanticField([0.0, 0.0, 0.0], [1.0, 1.0, 0.5], 4, channels=2, geo_resolutions=(0.5, 0.25),
+                      app_resolutions=(0.5, 0.25), geo_grid=["dense"])

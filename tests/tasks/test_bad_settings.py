@@ -67,6 +67,13 @@ EVALUATE = [
     (["task=compare_models", "ckpt_paths=[a.ckpt,b.ckpt]", "task.names=[one]"],
      ["task.names=[one]: must give one name per checkpoint (2 in ckpt_paths)"]),
     (["task=crf_table"], ["reports=[]: must be a list of 1 or more values"]),
+    (["task=semslam", "mapper.field.geo_grid=[dense]"],
+     ["mapper.field.geo_grid=[dense]: must give one grid kind per geometry scale (2 in"]),
+    (["task=semslam", "mapper.field.geo_grid=planes", "mapper.field.geo_resolutions=[0.2,0.1,0.05]"],
+     ["mapper.field.geo_resolutions=[0.2, 0.1, 0.05] and mapper.field.app_resolutions=[0.24, 0.03]: must give"]),
+    (["task=semslam", "mapper.field.geo_grid=[dense,cubes]"], ["mapper.field.geo_grid=[dense, cubes]: must be one of"]),
+    (["task=semslam", "mapper.field.app_resolutions=[0.24]"],
+     ["mapper.field.geo_resolutions=[0.12, 0.06] and mapper.field.app_resolutions=[0.24]: must give the same"]),
     (["map.max_depth=${data.nope}"], ["map.max_depth=${data.nope}: cannot be resolved"]),
     # settings that must be given
     (["task=segmentation"], ["ckpt_path must be set", "task=segmentation"]),

@@ -19,14 +19,14 @@ class SemanticField(nn.Module):
     geometry grids at `geo_resolutions`, appearance and semantic grids at `app_resolutions` (K scales each, the
     same K), `channels` per grid; forward(points_w (N,3)) -> sdf (N,) metres, rgb (N,3), sem logits (N,C),
     feat (N,F) when feature_dim > 0. geo_grid: the geometry grids' own kind (None: `grid`), e.g. planes_product
-    for the geometry alone. The decoders give the signed distance in units of the truncation; the
+    for the geometry alone, or one kind per scale, e.g. [dense, planes] (a coarse volume beside fine planes). The decoders give the signed distance in units of the truncation; the
     density rule reads it in `sdf_unit` metres, with learnable sharpness alpha_geo and alpha_sem.
     """
 
     def __init__(self, lo, hi, num_classes: int, *, feature_dim: int = 0, geo_resolutions=(0.24, 0.06),
                  app_resolutions=(0.24, 0.03), channels: int = 16, grid: str = "planes", fusion: str = "cross_self",
                  hidden: int = 32, truncation: float = 0.06, sdf_unit: float = 0.01, alpha_geo: float = 1.0,
-                 alpha_sem: float = 1.0, geo_grid: str | None = None):
+                 alpha_sem: float = 1.0, geo_grid: str | list[str] | None = None):
         super().__init__()
         if len(geo_resolutions) != len(app_resolutions):
             raise ValueError("geometry and appearance grids need the same number of scales (the attention tokens)")
@@ -36,7 +36,7 @@ class SemanticField(nn.Module):
                      "app_resolutions": [float(r) for r in app_resolutions], "channels": int(channels),
                      "grid": grid, "fusion": fusion, "hidden": int(hidden), "truncation": float(truncation),
                      "sdf_unit": float(sdf_unit), "alpha_geo": float(alpha_geo), "alpha_sem": float(alpha_sem),
-                     "geo_grid": geo_grid}
+                     "geo_grid": geo_grid if geo_grid is None or isinstance(geo_grid, str) else list(geo_grid)}
         self.register_buffer("lo", lo.clone())
         self.register_buffer("hi", hi.clone())
         K = len(geo_resolutions)

@@ -110,12 +110,24 @@ class FeatureGrid(nn.Module):
         return sample_volume(self.data, x) if self.kind == "dense" else sample_planes(self.data, x, self.kind)
 
 
-class MultiScaleGrid(nn.Module):
-    """K scales of one feature type; forward gives (N,K,C): the scales as K tokens of C channels."""
+def scale_kinds(kind: str | list[str], scales: int) -> list[str]:
+    """One grid kind per scale: a single kind for every scale, or a list with one per scale (e.g. [dense, planes]:
+    a coarse volume beside fine planes)."""
+    kinds = [kind] * scales if isinstance(kind, str) else list(kind)
+    if len(kinds) != scales:
+        raise ValueError(f"{len(kinds)} grid kinds ({', '.join(kinds)}) for {scales} scales: give one kind per scale")
+    return kinds
 
-    def __init__(self, lo: Tensor, hi: Tensor, resolutions: list[float], channels: int, kind: str = "planes"):
+
+class MultiScaleGrid(nn.Module):
+    """K scales of one feature type; forward gives (N,K,C): the scales as K tokens of C channels. kind: one kind
+    for every scale or one per scale (scale_kinds)."""
+
+    def __init__(self, lo: Tensor, hi: Tensor, resolutions: list[float], channels: int,
+                 kind: str | list[str] = "planes"):
         super().__init__()
-        self.scales = nn.ModuleList(FeatureGrid(lo, hi, r, channels, kind) for r in resolutions)
+        kinds = scale_kinds(kind, len(resolutions))
+        self.scales = nn.ModuleList(FeatureGrid(lo, hi, r, channels, k) for r, k in zip(resolutions, kinds))
         self.channels = int(channels)
 
     def forward(self, points_w: Tensor) -> Tensor:

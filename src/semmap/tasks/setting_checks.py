@@ -120,6 +120,22 @@ def check_extractor(cfg: DictConfig) -> None:
                           f"poses.source.extractor.fast_threshold ({extractor.fast_threshold})")
 
 
+def check_field_scales(cfg: DictConfig) -> None:
+    """mapper.field: as many geometry as appearance scales (the attention's tokens), and a list of geometry grid
+    kinds gives one kind per geometry scale."""
+    field = OmegaConf.select(cfg, "mapper.field")
+    if field is None or "geo_resolutions" not in field or "app_resolutions" not in field:
+        return
+    geo, app = list(field.geo_resolutions), list(field.app_resolutions)
+    if len(geo) != len(app):
+        raise ConfigError(f"mapper.field.geo_resolutions={show(geo)} and mapper.field.app_resolutions={show(app)}: "
+                          "must give the same number of scales (each scale is one attention token of every type)")
+    kinds = field.get("geo_grid")
+    if isinstance(kinds, ListConfig) and len(kinds) != len(geo):
+        raise ConfigError(f"mapper.field.geo_grid={show(list(kinds))}: must give one grid kind per geometry scale "
+                          f"({len(geo)} in mapper.field.geo_resolutions={show(geo)})")
+
+
 def check_names(cfg: DictConfig) -> None:
     names, paths = OmegaConf.select(cfg, "task.names"), cfg.get("ckpt_paths")
     if cfg.task.get("name") == "compare_models" and names is not None and len(names) != len(paths or []):
@@ -151,8 +167,8 @@ def check_maps(cfg: DictConfig) -> None:
                           "add single_view, bayes or max, or use poses=orb")
 
 
-CHECKS: list[Callable[[DictConfig], None]] = [check_training, check_occupancy, check_extractor, check_names,
-                                              check_maps, check_output_dir]
+CHECKS: list[Callable[[DictConfig], None]] = [check_training, check_occupancy, check_extractor, check_field_scales,
+                                              check_names, check_maps, check_output_dir]
 
 
 def check_settings(cfg: DictConfig) -> None:
