@@ -1,6 +1,6 @@
 """One Sem-SLAM mapping iteration at the default sizes (configs/mapper/default.yaml), split into its stages.
 
-A field over a 6 x 5 x 3 m room (the default planes, scales and widths), trained on real rays: each iteration
+A field over a 6 x 5 x 3 m room (mapper.field as configured: its grids, scales and widths), trained on real rays: each iteration
 draws a new batch of patches from the frames of a synthetic scene, so nothing is cached between calls. Stages:
 sampling (patches, rays and sample depths), grid lookup (the multi-scale planes and the shape tokens), attention
 (the fusion), decoding (the heads), rendering (densities, weights, compositing and the losses), backward and the
@@ -23,19 +23,23 @@ WARMUP, ITERATIONS = 3, 15
 
 
 def mapper_config():
+    """The run's mapper settings as evaluate.py task=semslam composes them (interpolations resolved)."""
     from pathlib import Path
 
-    from omegaconf import OmegaConf
+    from hydra import compose, initialize_config_dir
 
-    return OmegaConf.load(Path(__file__).resolve().parents[1] / "configs" / "mapper" / "default.yaml")
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    with initialize_config_dir(config_dir=str(configs), version_base=None):
+        return compose("evaluate", overrides=["task=semslam"]).mapper
 
 
 def run() -> dict:
+    from hydra.utils import instantiate
+
     from semmap.data.synthetic import SyntheticScenes
     from semmap.labels import GroundTruthLabels
     from semmap.neural.batch import FieldView, sample_patches
     from semmap.neural.evaluate import resized_view
-    from semmap.neural.field import SemanticField
     from semmap.neural.grids import normalise
     from semmap.neural.losses import LossWeights, loss_terms
     from semmap.neural.optimise import Sampling, make_optimizer, render_view
@@ -50,7 +54,7 @@ def run() -> dict:
         views.append(resized_view(FieldView(f.rgb, f.depth[0], p.probs, p.labelled, f.intrinsics.K, f.T_wc,
                                             truth=f.label), 120, 160))
     m = mapper_config()
-    field = SemanticField([0.0, 0.0, 0.0], [6.0, 5.0, 3.0], 21)
+    field = instantiate(m.field)(lo=[0.0, 0.0, 0.0], hi=[6.0, 5.0, 3.0], num_classes=21, feature_dim=0)
     sampling, weights = Sampling(**m.sampling), LossWeights()
     fit_patches, map_patches, patch = int(m.patches), int(m.mapping.patches), int(m.patch_size)
     online = Sampling(**{**m.sampling, "stratified": m.mapping.stratified, "surface": m.mapping.surface})
