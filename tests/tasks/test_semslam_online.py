@@ -241,3 +241,24 @@ def test_bad_input_is_one_line(synthetic, tmp_path):
                                       "mapper.tracking.optimizer=gauss_newton",
                                       f"output_dir={tmp_path / 'render'}"])
     assert_user_error(render, "mapper.tracking.mode=render", "mapper.tracking.optimizer=adam")
+
+
+def test_the_fields_first_weights_come_from_the_seed_alone(tmp_path):
+    """Each ablation row builds its field after other rows drew from the global generator: it must start the same."""
+    from semmap.tasks.semslam_online import new_field
+
+    cfg = compose_cfg("evaluate", ["task=semslam", *FIELD], tmp_path)
+    lo, hi = torch.zeros(3), torch.tensor([2.0, 1.5, 1.0])
+    torch.manual_seed(1)
+    first = new_field(cfg.mapper, 0, lo, hi, 21, 0)
+    state = torch.random.get_rng_state()
+    torch.randn(1000)  # what an earlier run draws
+    second = new_field(cfg.mapper, 0, lo, hi, 21, 0)
+    other = new_field(cfg.mapper, 1, lo, hi, 21, 0, fusion="concat")
+    for (name, a), b in zip(first.state_dict().items(), second.state_dict().values()):
+        assert torch.equal(a, b), name
+    assert not torch.equal(first.geo.scales[1].data, other.geo.scales[1].data) and other.spec["fusion"] == "concat"
+    before = torch.random.get_rng_state()
+    new_field(cfg.mapper, 0, lo, hi, 21, 0)
+    assert torch.equal(torch.random.get_rng_state(), before)  # the global generator is left where it was
+    assert not torch.equal(state, before)

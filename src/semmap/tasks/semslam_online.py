@@ -147,6 +147,16 @@ class OnlineOutcome:
     classes: ClassSet = SCANNET20
 
 
+def new_field(m: DictConfig, seed: int, lo, hi, num_classes: int, feature_dim: int,
+              fusion: str | None = None) -> SemanticField:
+    """mapper.field over the box [lo, hi], its initial weights drawn from `seed` alone (the global generator is left
+    as it was), so each row of task=semslam_ablation starts as task=semslam would, whatever ran before it."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return instantiate(m.field, **({"fusion": fusion} if fusion else {}))(
+            lo=lo, hi=hi, num_classes=num_classes, feature_dim=feature_dim)
+
+
 def run_online(cfg: DictConfig, frames, indices: list[int], label_source, *, weights: LossWeights | None = None,
                fusion: str | None = None, on_mapped: Callable[[OnlineSLAM], None] | None = None,
                on_failure: Callable[[OnlineSLAM, list[float]], None] | None = None, progress: bool = True,
@@ -175,9 +185,7 @@ def run_online(cfg: DictConfig, frames, indices: list[int], label_source, *, wei
     first = frame_view(first_frame, label_source, size, classes.num_classes)
     lo, hi = online_bounds(m, first, T0)
     feature_dim = 0 if first.features is None else int(first.features.shape[0])
-    field_kwargs = {"fusion": fusion} if fusion else {}
-    field = instantiate(m.field, **field_kwargs)(lo=lo, hi=hi, num_classes=classes.num_classes,
-                                                        feature_dim=feature_dim)
+    field = new_field(m, int(cfg.seed or 0), lo, hi, classes.num_classes, feature_dim, fusion)
     slam = OnlineSLAM(field, sampling, weights, mapping, None if fixed is not None else tracking,
                       float(m.grid_lr), float(m.network_lr), int(cfg.seed or 0))
     motions = MotionFromOrb(float(cfg.data.max_depth)) if fixed is None and tracking.guess == "orb" else None
