@@ -19,8 +19,9 @@ class SemanticField(nn.Module):
     geometry grids at `geo_resolutions`, appearance and semantic grids at `app_resolutions` (K scales each, the
     same K), `channels` per grid; forward(points_w (N,3)) -> sdf (N,) metres, rgb (N,3), sem logits (N,C),
     feat (N,F) when feature_dim > 0. geo_grid: the geometry grids' own kind (None: `grid`), e.g. planes_product
-    for the geometry alone, or one kind per scale, e.g. [dense, planes] (a coarse volume beside fine planes). The decoders give the signed distance in units of the truncation; the
-    density rule reads it in `sdf_unit` metres, with learnable sharpness alpha_geo and alpha_sem.
+    for the geometry alone, or one kind per scale, e.g. [dense, planes] (a coarse volume beside fine planes). The
+    decoders give the signed distance in units of the truncation; the density rule reads it in `sdf_unit` metres,
+    with learnable sharpness alpha_geo and alpha_sem.
     """
 
     def __init__(self, lo, hi, num_classes: int, *, feature_dim: int = 0, geo_resolutions=(0.24, 0.06),

@@ -45,10 +45,11 @@ class TrackingSettings:
     steps (gauss_newton.py; `iterations` field queries, spatial gradients by central differences of
     `gradient_step` metres) instead of Adam, with a Gaussian motion prior of standard deviations `prior_translation`
     metres and `prior_rotation_deg` degrees around the guess (0: none; None: ORB_PRIOR with guess 'orb', else none).
-    guess 'orb': the caller gives each frame's
-motion from an ORB front end (tasks/semslam_online.py), and the guess is the last pose moved by it (constant
-velocity where the front end has none); a frame over the loss-growth limit is then kept when its tracked pose lies within
-`agree_translation` metres and `agree_rotation_deg` degrees of that guess (0: never). The defaults here are SNI-SLAM's where it gives one; configs/mapper/default.yaml holds ours for the CPU."""
+    guess 'orb': the caller gives each frame's motion from an ORB front end (tasks/semslam_online.py), and the guess
+    is the last pose moved by it (constant velocity where the front end has none); a frame over the loss-growth
+    limit is then kept when its tracked pose lies within `agree_translation` metres and `agree_rotation_deg` degrees
+    of that guess (0: never). The defaults here are SNI-SLAM's where it gives one; configs/mapper/default.yaml holds
+    ours for the CPU."""
 
     mode: str = "surface"
     optimizer: str = "adam"
