@@ -197,7 +197,7 @@ def test_a_diverging_run_stops_cleanly_and_keeps_the_last_checkpoint(synthetic, 
 
 def test_ablation_two_rows_per_table(synthetic, tmp_path):
     result = run_main("evaluate.py", ["task=semslam_ablation", *SMALL, "task.frames=6", "task.rows=2",
-                                      "mapper.mapping.first_iterations=8", f"output_dir={tmp_path}"])
+                                      f"output_dir={tmp_path}"])
     assert result.code == 0, result.stderr[-3000:]
     report = json.loads((tmp_path / "report.json").read_text())
     rows = report["rows"]
@@ -208,6 +208,8 @@ def test_ablation_two_rows_per_table(synthetic, tmp_path):
         for key in ("miou", "ate_rmse", "depth_l1", "fps"):
             assert key in row, (row["name"], key)
         assert math.isfinite(row["ate_rmse"]) and row["fps"] > 0
+        # every row's field renders its held-out views (a field too rough to show anything reports None)
+        assert 0 <= row["miou"] <= 1 and 0 < row["depth_l1"] < 1, (row["name"], row["miou"], row["depth_l1"])
     assert rows[0]["paper"]["replica_miou"] == 60.51 and rows[4]["paper"]["scannet_ate"] == 13.67
     # with labels=gt the noise-free row has the settings of 'rgb + sem + depth': one run, shown twice
     assert rows[2]["same_run_as"] == "losses: rgb + sem + depth"
