@@ -31,7 +31,9 @@ sampling:
                          # here, and 1200 of them fit a better field than 400 of 1024 rays x 32 + 8 in less time
   surface: 8             # SNI-SLAM: 8 near-surface samples
   band: 0.06             # ours: near-surface samples within +- the truncation of the observed depth
-  coarse: 48             # ours: samples that find the surface when a view is rendered without depth
+  coarse: 64             # ours: samples that find the surface when a view is rendered without depth (48 -> 64:
+                         # held-out depth L1 of the same online runs 3.38 -> 3.08 cm on the synthetic room, 4.35 ->
+                         # 3.55 cm on 7-Scenes, for ~25% more rendering time; 96: 3.02 and 3.31 cm at twice the time)
   near: 0.1              # metres
 loss:
   ssim_rgb: 0.2          # ours: lambda_rgb, the SSIM share of the colour loss (the paper gives no value)
