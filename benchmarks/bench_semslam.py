@@ -1,8 +1,8 @@
 """One Sem-SLAM mapping iteration at the default sizes (configs/mapper/default.yaml), split into its stages.
 
-A field over a 6 x 5 x 3 m room (mapper.field as configured: its grids, scales and widths), trained on real rays: each iteration
-draws a new batch of patches from the frames of a synthetic scene, so nothing is cached between calls. Stages:
-sampling (patches, rays and sample depths), grid lookup (the multi-scale planes and the shape tokens), attention
+A field over a 6 x 5 x 3 m room (mapper.field as configured: its grids, scales and widths), trained on real
+rays: each iteration draws a new batch of patches from the frames of a synthetic scene, so nothing is cached
+between calls. Stages: sampling (patches, rays and sample depths), grid lookup (the multi-scale planes and the shape tokens), attention
 (the fusion), decoding (the heads), rendering (densities, weights, compositing and the losses), backward and the
 optimiser step. The figures are medians over ITERATIONS iterations after WARMUP, with the load average beside
 them; the goal of the field issue is a whole iteration under 100 ms on the CPU. Timed at the fitting sizes
@@ -23,14 +23,10 @@ WARMUP, ITERATIONS = 3, 15
 
 
 def mapper_config():
-    """The run's mapper settings as evaluate.py task=semslam composes them (interpolations resolved)."""
-    from pathlib import Path
+    """The run's mapper settings as evaluate.py task=semslam composes them."""
+    from benchmarks.config import composed
 
-    from hydra import compose, initialize_config_dir
-
-    configs = Path(__file__).resolve().parents[1] / "configs"
-    with initialize_config_dir(config_dir=str(configs), version_base=None):
-        return compose("evaluate", overrides=["task=semslam"]).mapper
+    return composed("evaluate", ["task=semslam"]).mapper
 
 
 def run() -> dict:

@@ -22,17 +22,13 @@ ORB_GUESS = ["mapper.tracking.guess=orb"]  # ORB's frame-to-frame motion as the 
 
 def measure(extra: list[str]) -> dict:
     """One pass over the sequence with the default settings plus `extra` overrides."""
-    from hydra import compose, initialize_config_dir
     from hydra.utils import instantiate
 
+    from benchmarks.config import composed
     from semmap.tasks.semslam_online import ate_of, run_online, scene_frames
-    from benchmarks import __file__ as here
-    from pathlib import Path
 
-    configs = Path(here).resolve().parents[1] / "configs"
-    with initialize_config_dir(config_dir=str(configs), version_base=None):
-        cfg = compose("evaluate", overrides=["task=semslam", f"task.scene={SCENE}", f"task.frames={FRAMES}",
-                                             "task.progress=false", *extra])
+    cfg = composed("evaluate", ["task=semslam", f"task.scene={SCENE}", f"task.frames={FRAMES}", "task.progress=false",
+                                *extra])
     _, frames, indices = scene_frames(cfg)
     source = instantiate(cfg.labels.source)
     load_before = os.getloadavg()
