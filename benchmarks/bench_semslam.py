@@ -5,7 +5,8 @@ rays: each iteration draws a new batch of patches from the frames of a synthetic
 between calls. Stages: sampling (patches, rays and sample depths), grid lookup (the multi-scale planes and the shape tokens), attention
 (the fusion), decoding (the heads), rendering (densities, weights, compositing and the losses), backward and the
 optimiser step. The figures are medians over ITERATIONS iterations after WARMUP, with the load average beside
-them; the goal of the field issue is a whole iteration under 100 ms on the CPU. Timed at the fitting sizes
+them; the goal of the field issue is a whole iteration under 100 ms on the CPU. Each size is timed eagerly and
+with mapper.compile=true (the networks through torch.compile; the time of the first, compiling call beside). Timed at the fitting sizes
 (mapper.patches rays with mapper.sampling's samples, train.py experiment=semslam), at the online mapping sizes
 (mapper.mapping, evaluate.py task=semslam), and at SNI-SLAM's 4000 pixels with its 32 + 8 samples; also the
 rendering of one 160x120 view without depth.
@@ -58,8 +59,9 @@ def run() -> dict:
     optimizer = make_optimizer(field, 0.01, 0.001)
     generator = torch.Generator().manual_seed(0)
 
-    def iteration(patches: int, sampling: Sampling) -> dict[str, float]:
+    def iteration(field, optimizer, patches: int, sampling: Sampling) -> dict[str, float]:
         times, t = {}, time.perf_counter()
+        shape, fusion, decoders = field.networks  # compiled ones with mapper.compile
 
         def lap(name):
             nonlocal t
@@ -74,11 +76,11 @@ def run() -> dict:
         R, S = ts.shape
         points = (batch.origins[:, None] + ts[..., None] * batch.dirs[:, None]).reshape(-1, 3)
         lap("sampling")
-        tokens = (*field.grid_tokens(points), field.shape(normalise(points, field.lo, field.hi)))
+        tokens = (*field.grid_tokens(points), shape(normalise(points, field.lo, field.hi)))
         lap("grid_lookup")
-        g = field.fusion(*tokens)
+        g = fusion(*tokens)
         lap("attention")
-        out = field.decoders(g)
+        out = decoders(g)
         sdf = out["sdf"].reshape(R, S) * field.truncation
         lap("decoding")
         sigma_geo, sigma_sem = field.densities(sdf)
@@ -95,8 +97,8 @@ def run() -> dict:
         times["total"] = sum(times.values())
         return times
 
-    def medians(patches: int, sampling: Sampling) -> dict[str, float]:
-        runs = [iteration(patches, sampling) for _ in range(WARMUP + ITERATIONS)][WARMUP:]
+    def medians(patches: int, sampling: Sampling, field=field, optimizer=optimizer) -> dict[str, float]:
+        runs = [iteration(field, optimizer, patches, sampling) for _ in range(WARMUP + ITERATIONS)][WARMUP:]
         return {k: round(statistics.median(r[k] for r in runs), 1) for k in runs[0]}
 
     load_before = os.getloadavg()
@@ -108,6 +110,15 @@ def run() -> dict:
     t0 = time.perf_counter()
     render_view(field, view.K, view.T_wc, 120, 160, sampling)
     render_ms = (time.perf_counter() - t0) * 1000
+    torch.manual_seed(0)  # mapper.compile=true: the same sizes with the networks compiled
+    fast = instantiate(m.field)(lo=[0.0, 0.0, 0.0], hi=[6.0, 5.0, 3.0], num_classes=21, feature_dim=0)
+    fast.compile_networks()
+    fast_optimizer = make_optimizer(fast, 0.01, 0.001)
+    t0 = time.perf_counter()
+    iteration(fast, fast_optimizer, fit_patches, sampling)  # the first call compiles the training graphs
+    compile_s = time.perf_counter() - t0
+    compiled = medians(fit_patches, sampling, fast, fast_optimizer)
+    compiled_mapping = medians(map_patches, online, fast, fast_optimizer)
     load_after = os.getloadavg()
     params = sum(p.numel() for p in field.parameters())
     def line(name: str, rays: int, s: Sampling, ms: dict[str, float]) -> str:
@@ -117,12 +128,16 @@ def run() -> dict:
     rays = patch * patch
     summary = [line("fitting iteration (experiment=semslam)", fit_patches * rays, sampling, default),
                line("online mapping iteration (task=semslam)", map_patches * rays, online, mapping),
+               line("with mapper.compile=true, fitting", fit_patches * rays, sampling, compiled),
+               line("with mapper.compile=true, online mapping", map_patches * rays, online, compiled_mapping)
+               + f" (the first call compiled for {compile_s:.0f} s)",
                f"at SNI-SLAM's 4000 pixels and 32 + 8 samples: {sni_ms['total']:.0f} ms;  one 160x120 view rendered "
                f"without depth: {render_ms / 1000:.1f} s;  field {params / 1e6:.2f} M parameters (the paper's Table 3: 8.2 M)",
                f"load average {load_before[0]:.2f} -> {load_after[0]:.2f}, torch threads {torch.get_num_threads()}"]
     return {"rays_default": fit_patches * rays, "samples_default": sampling.stratified + sampling.surface,
             "ms_default": default, "rays_mapping": map_patches * rays,
             "samples_mapping": online.stratified + online.surface, "ms_mapping": mapping,
-            "rays_sni_slam": sni_patches * rays, "ms_sni_slam": sni_ms,
+            "rays_sni_slam": sni_patches * rays, "ms_sni_slam": sni_ms, "ms_default_compiled": compiled,
+            "ms_mapping_compiled": compiled_mapping, "compile_s": round(compile_s, 1),
             "render_view_160x120_ms": round(render_ms, 1), "params": params, "goal_ms": 100,
             "load_average": [round(load_before[0], 2), round(load_after[0], 2)], "summary": summary}

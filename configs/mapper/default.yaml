@@ -8,6 +8,8 @@ fusion: cross_self       # cross_self (the paper: cross- then self-attention) | 
 grid: planes             # planes (tri-planes summed, as SNI-SLAM; ours for the CPU) | planes_product (multiplied, as
                          # K-Planes) | dense (3D volumes, memory ~ size^3); the coarse geometry scale stays a
                          # volume (field.geo_grid)
+compile: false           # ours: torch.compile the shape MLP, fusion and decoders (needs a C++ compiler; the first
+                         # calls compile, ~30 s on a cold cache); on 2 cores a mapping iteration ~25% faster
 field:
   _target_: semmap.neural.field.SemanticField
   _partial_: true        # the task adds the scene bounds, the class count and the feature width

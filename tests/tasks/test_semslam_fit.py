@@ -2,6 +2,7 @@
 mesh; the field scored beside the other maps in task=maps; bad input as one line."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -31,8 +32,9 @@ def fitted(tmp_path_factory, synthetic):
                                   f"output_dir={root / 'first'}"])
     assert first.code == 0, first.stderr[-3000:]
     last = root / "first" / "checkpoints" / "last.ckpt"
+    # resumed with the networks compiled: an eager run's checkpoint carries on in a compiled field
     resumed = run_main("train.py", ["experiment=semslam", *SMALL, "trainer.max_steps=9", "trainer.val_check_interval=3",
-                                    f"ckpt_path={last}", f"output_dir={root / 'resumed'}"])
+                                    "mapper.compile=true", f"ckpt_path={last}", f"output_dir={root / 'resumed'}"])
     assert resumed.code == 0, resumed.stderr[-3000:]
     return root
 
@@ -84,6 +86,8 @@ def test_a_field_of_nyu40_classes_renders_them_in_their_names_and_colours(tmp_pa
 def test_resume_continues_from_the_checkpoint(fitted):
     report = json.loads((fitted / "resumed" / "report.json").read_text())
     assert report["iterations"] == 9 and report["resumed_from"].endswith("last.ckpt")
+    assert report["compiled"] is True and json.loads((fitted / "first" / "report.json").read_text())["compiled"] is False
+    assert math.isfinite(report["loss_last"]["total"]) and math.isfinite(report["depth_l1"])
     saved = torch.load(fitted / "first" / "checkpoints" / "last.ckpt", weights_only=True)
     assert saved["global_step"] == 6
 

@@ -68,6 +68,7 @@ def test_every_file_and_finite_figures(online, synthetic):
     assert set(report["failure_reasons"]) == set(report["failed_frames"]) and len(report["failed_frames"]) == report["tracking_failures"]
     assert all(reason for reason in report["failure_reasons"].values())
     assert report["params"] > 10_000 and report["peak_memory_mb"] > 50
+    assert report["compiled"] is False  # mapper.compile's default
     for name in ("trajectory.txt", "mesh.ply", "report.md", "report.html", "figures/renders.png",
                  "figures/trajectory.png", "figures/timeline.png", "frames.csv", "checkpoints/last.ckpt"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
@@ -264,3 +265,18 @@ def test_the_fields_first_weights_come_from_the_seed_alone(tmp_path):
     new_field(cfg.mapper, 0, lo, hi, 21, 0)
     assert torch.equal(torch.random.get_rng_state(), before)  # the global generator is left where it was
     assert not torch.equal(state, before)
+
+
+def test_mapper_compile_compiles_the_networks_or_says_why_not(tmp_path, monkeypatch):
+    from semmap.errors import ConfigError
+    from semmap.tasks.semslam_online import new_field
+
+    cfg = compose_cfg("evaluate", ["task=semslam", *FIELD, "mapper.compile=true"], tmp_path)
+    lo, hi = torch.zeros(3), torch.tensor([2.0, 1.5, 1.0])
+    field = new_field(cfg.mapper, 0, lo, hi, 21, 0)
+    assert field.networks[1] is not field.fusion and field.networks[1]._orig_mod is field.fusion
+    plain = new_field(compose_cfg("evaluate", ["task=semslam", *FIELD], tmp_path).mapper, 0, lo, hi, 21, 0)
+    assert plain.networks == (plain.shape, plain.fusion, plain.decoders)
+    monkeypatch.setattr("shutil.which", lambda name: None)
+    with pytest.raises(ConfigError, match=r"mapper.compile=true: .*C\+\+ compiler"):
+        new_field(cfg.mapper, 0, lo, hi, 21, 0)

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import logging
 import math
+import os
+import shutil
 
 import torch
 from torch import Tensor, nn
@@ -51,6 +54,18 @@ class SemanticField(nn.Module):
         self.decoders = Decoders(self.fusion.width, num_classes, feature_dim, hidden)
         self.log_alpha_geo = nn.Parameter(torch.tensor(math.log(alpha_geo)))
         self.log_alpha_sem = nn.Parameter(torch.tensor(math.log(alpha_sem)))
+        self.networks: tuple[nn.Module, nn.Module, nn.Module] = (self.shape, self.fusion, self.decoders)  # as called
+
+    def compile_networks(self) -> "SemanticField":
+        """torch.compile the shape MLP, the fusion and the decoders (mapper.compile): inductor fuses their many small
+        elementwise operations. The grid lookups stay eager (inductor's grid_sample is slower than ATen's). The
+        parameters and the state_dict are the same; the first calls of each kind (training, no_grad, new sizes)
+        compile, tens of seconds on a cold cache (reused from inductor's disk cache afterwards)."""
+        if not any(shutil.which(c) for c in (os.environ.get("CXX") or "g++", "clang++", "c++")):
+            raise RuntimeError("compiling the field's networks needs a C++ compiler (g++ or clang++) on PATH, or CXX")
+        logging.getLogger("torch.utils.cpp_extension").setLevel(logging.ERROR)  # "no CUDA runtime": true, and no matter
+        self.networks = tuple(torch.compile(part) for part in (self.shape, self.fusion, self.decoders))
+        return self
 
     @property
     def alpha_geo(self) -> Tensor:
@@ -70,9 +85,10 @@ class SemanticField(nn.Module):
         return tuple(torch.stack(features[j * K:(j + 1) * K], dim=1) for j in range(len(types)))
 
     def forward(self, points_w: Tensor) -> dict[str, Tensor]:
+        shape, fusion, decoders = self.networks
         geo, rgb, sem = self.grid_tokens(points_w)
-        g = self.fusion(geo, rgb, sem, self.shape(normalise(points_w, self.lo, self.hi)))
-        out = self.decoders(g)
+        g = fusion(geo, rgb, sem, shape(normalise(points_w, self.lo, self.hi)))
+        out = decoders(g)
         out["sdf"] = out["sdf"] * self.truncation
         return out
 

@@ -101,7 +101,10 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     train_views, held_views = split_views(views, int(m.heldout_every))
     lo, hi = scene_bounds(m, views)
     feature_dim = 0 if train_views[0].features is None else int(train_views[0].features.shape[0])
-    field = instantiate(m.field)(lo=lo, hi=hi, num_classes=classes.num_classes, feature_dim=feature_dim)
+    from semmap.tasks.semslam_online import compiled_as_configured
+
+    field = compiled_as_configured(m, instantiate(m.field)(lo=lo, hi=hi, num_classes=classes.num_classes,
+                                                           feature_dim=feature_dim))
     sampling = Sampling(**OmegaConf.to_container(m.sampling, resolve=True))
     weights = LossWeights(**OmegaConf.to_container(m.weights, resolve=True),
                           **OmegaConf.to_container(m.loss, resolve=True))
@@ -135,6 +138,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     steps = module.step_seconds[1:] or module.step_seconds
     report = {"task": "semslam_fit", "scene": scene, "data": cfg.data.name, "labels": cfg.labels.name,
               "poses": cfg.poses.name, "fusion": field.spec["fusion"], "grid": field.spec["grid"],
+              "compiled": bool(m.get("compile")),
               "image_size": list(m.image_size), "train_views": len(train_views), "heldout_views": len(held_views),
               **{k: v for k, v in metrics.items()},
               "params": sum(p.numel() for p in field.parameters()),

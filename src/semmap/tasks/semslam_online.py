@@ -153,8 +153,19 @@ def new_field(m: DictConfig, seed: int, lo, hi, num_classes: int, feature_dim: i
     as it was), so each row of task=semslam_ablation starts as task=semslam would, whatever ran before it."""
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        return instantiate(m.field, **({"fusion": fusion} if fusion else {}))(
+        field = instantiate(m.field, **({"fusion": fusion} if fusion else {}))(
             lo=lo, hi=hi, num_classes=num_classes, feature_dim=feature_dim)
+    return compiled_as_configured(m, field)
+
+
+def compiled_as_configured(m: DictConfig, field: SemanticField) -> SemanticField:
+    """mapper.compile=true: the field's networks through torch.compile (SemanticField.compile_networks)."""
+    if not m.get("compile"):
+        return field
+    try:
+        return field.compile_networks()
+    except RuntimeError as error:
+        raise ConfigError(f"mapper.compile=true: {error}") from None
 
 
 def run_online(cfg: DictConfig, frames, indices: list[int], label_source, *, weights: LossWeights | None = None,

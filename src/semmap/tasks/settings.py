@@ -99,7 +99,7 @@ MAPPER = {
     "heldout_every": integer(2, note="every n-th posed frame is held out"),
     "bounds": list_of(list_of(number(), length=3), length=2, kind="[[x0, y0, z0], [x1, y1, z1]]", null=True),
     "bounds_margin": nonnegative, "eval_scale": open_fraction, "min_opacity": fraction, "log_images": integer(0),
-    "mesh_resolution": positive, "online_margin": nonnegative,
+    "mesh_resolution": positive, "online_margin": nonnegative, "compile": Bool(),
     "tracking.guess": choice("constant_velocity", "orb"), "tracking.agree_translation": nonnegative,
     "tracking.agree_rotation_deg": nonnegative,
     "tracking.iterations": integer(0), "tracking.mode": choice("surface", "render"),
