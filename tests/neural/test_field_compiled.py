@@ -5,9 +5,10 @@ from __future__ import annotations
 import pytest
 import torch
 
-from semmap.neural.field import SemanticField, render_rays
+from semmap.neural.field import SemanticField, cpp_compiler, render_rays
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
+needs_compiler = pytest.mark.skipif(cpp_compiler() is None, reason="torch.compile on the CPU needs a C++ compiler")
 
 
 def twin_fields():
@@ -20,6 +21,7 @@ def twin_fields():
     return eager, compiled.compile_networks()
 
 
+@needs_compiler
 def test_a_compiled_field_renders_and_trains_as_the_eager_one():
     eager, compiled = twin_fields()
     assert compiled.state_dict().keys() == eager.state_dict().keys()  # checkpoints stay interchangeable

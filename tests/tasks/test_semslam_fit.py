@@ -12,6 +12,7 @@ from conftest import SYNTHETIC_OVERRIDE
 from helpers import assert_user_error, run_main
 from semmap.errors import SemmapError
 from semmap.neural.checkpoint import load_field
+from semmap.neural.field import cpp_compiler
 from semmap.types import RGBDFrame
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -32,9 +33,10 @@ def fitted(tmp_path_factory, synthetic):
                                   f"output_dir={root / 'first'}"])
     assert first.code == 0, first.stderr[-3000:]
     last = root / "first" / "checkpoints" / "last.ckpt"
-    # resumed with the networks compiled: an eager run's checkpoint carries on in a compiled field
+    # resumed with the networks compiled (where a C++ compiler is): an eager run's checkpoint goes on in a compiled field
     resumed = run_main("train.py", ["experiment=semslam", *SMALL, "trainer.max_steps=9", "trainer.val_check_interval=3",
-                                    "mapper.compile=true", f"ckpt_path={last}", f"output_dir={root / 'resumed'}"])
+                                    f"mapper.compile={cpp_compiler() is not None}", f"ckpt_path={last}",
+                                    f"output_dir={root / 'resumed'}"])
     assert resumed.code == 0, resumed.stderr[-3000:]
     return root
 
@@ -86,7 +88,7 @@ def test_a_field_of_nyu40_classes_renders_them_in_their_names_and_colours(tmp_pa
 def test_resume_continues_from_the_checkpoint(fitted):
     report = json.loads((fitted / "resumed" / "report.json").read_text())
     assert report["iterations"] == 9 and report["resumed_from"].endswith("last.ckpt")
-    assert report["compiled"] is True and json.loads((fitted / "first" / "report.json").read_text())["compiled"] is False
+    assert report["compiled"] is (cpp_compiler() is not None) and json.loads((fitted / "first" / "report.json").read_text())["compiled"] is False
     assert math.isfinite(report["loss_last"]["total"]) and math.isfinite(report["depth_l1"])
     saved = torch.load(fitted / "first" / "checkpoints" / "last.ckpt", weights_only=True)
     assert saved["global_step"] == 6

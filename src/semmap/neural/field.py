@@ -16,6 +16,14 @@ from semmap.neural.grids import MultiScaleGrid, grouped_lookup, normalise
 from semmap.neural.render import composite, render_weights
 
 
+def cpp_compiler() -> str | None:
+    """The C++ compiler torch.compile's CPU backend would use (CXX, g++, clang++ or c++ on PATH), or None."""
+    for name in (os.environ.get("CXX") or "g++", "clang++", "c++"):
+        if shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
 class SemanticField(nn.Module):
     """A neural semantic field over the box [lo, hi] (world metres).
 
@@ -61,7 +69,7 @@ class SemanticField(nn.Module):
         elementwise operations. The grid lookups stay eager (inductor's grid_sample is slower than ATen's). The
         parameters and the state_dict are the same; the first calls of each kind (training, no_grad, new sizes)
         compile, tens of seconds on a cold cache (reused from inductor's disk cache afterwards)."""
-        if not any(shutil.which(c) for c in (os.environ.get("CXX") or "g++", "clang++", "c++")):
+        if cpp_compiler() is None:
             raise RuntimeError("compiling the field's networks needs a C++ compiler (g++ or clang++) on PATH, or CXX")
         logging.getLogger("torch.utils.cpp_extension").setLevel(logging.ERROR)  # "no CUDA runtime": true, and no matter
         self.networks = tuple(torch.compile(part) for part in (self.shape, self.fusion, self.decoders))
