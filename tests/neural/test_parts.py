@@ -477,10 +477,13 @@ def test_two_token_attention_equals_the_softmax_form():
     expected = torch.autograd.grad(general.square().sum(), (q, k, v))
     assert all(torch.allclose(a, b, atol=1e-9) for a, b in zip(grads, expected))
     sa = SelfAttention(C).double()
-    x = torch.randn(N, 2, C, dtype=torch.float64)
-    with torch.no_grad():
-        by_hand = torch.softmax(sa.q(x) @ sa.k(x).transpose(1, 2) / math.sqrt(C), dim=-1) @ sa.v(x)
-        assert torch.allclose(sa(x), by_hand, atol=1e-10)
+    x = torch.randn(N, 2, C, dtype=torch.float64, requires_grad=True)
+    by_hand = torch.softmax(sa.q(x) @ sa.k(x).transpose(1, 2) / math.sqrt(C), dim=-1) @ sa.v(x)
+    assert torch.allclose(sa(x), by_hand, atol=1e-10)
+    inputs = (x, sa.q.weight, sa.k.weight, sa.v.weight)  # the K = 2 form rearranges the products: same gradients
+    grads = torch.autograd.grad(sa(x).square().sum(), inputs)
+    expected = torch.autograd.grad(by_hand.square().sum(), inputs)
+    assert all(torch.allclose(a, b, atol=1e-9) for a, b in zip(grads, expected))
 
 
 def test_decoders_stacked_first_layers_equal_each_head_alone():

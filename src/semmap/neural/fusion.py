@@ -63,10 +63,19 @@ class SelfAttention(nn.Module):
         self.scale = 1.0 / math.sqrt(channels)
 
     def forward(self, x: Tensor) -> Tensor:
+        if x.shape[1] == 2:
+            return self.two_tokens(x)
         q, v = self.q(x), self.v(x)
-        if x.shape[1] == 2:  # the keys enter only as their difference, which is linear in the tokens
-            return two_token_attention(q, self.k(x[:, 0] - x[:, 1]) * self.scale, v)
         return weighted_tokens(torch.softmax(token_scores(q, self.k(x)) * self.scale, dim=-1), v)
+
+    def two_tokens(self, x: Tensor) -> Tensor:
+        """forward for K = 2, (N,2,C) -> (N,2,C), with three products of the width of one token instead of five: the
+        keys enter only as their difference k_0 - k_1 = W_k d (d = x_0 - x_1); each score q_j . (k_0 - k_1) is
+        x_j . (W_q^T W_k d) scaled; and v_1 + s_j (v_0 - v_1) = W_v (x_1 + s_j d), as the values are linear."""
+        d = x[:, 0] - x[:, 1]  # (N,C)
+        u = (self.k(d) * self.scale) @ self.q.weight  # (N,C): W_q^T (scaled k_0 - k_1)
+        s = torch.sigmoid((x * u[:, None, :]).sum(-1, keepdim=True))  # (N,2,1): softmax weight of token 0
+        return self.v(x[:, 1:2] + s * d[:, None, :])
 
 
 class ShapeFeatures(nn.Module):
