@@ -269,17 +269,16 @@ def test_the_fields_first_weights_come_from_the_seed_alone(tmp_path):
 
 def test_mapper_compile_compiles_the_networks_or_says_why_not(tmp_path, monkeypatch):
     from semmap.errors import ConfigError
-    from semmap.tasks.semslam_online import new_field
-
     from semmap.neural.field import cpp_compiler
+    from semmap.tasks.semslam_online import new_field
 
     cfg = compose_cfg("evaluate", ["task=semslam", *FIELD, "mapper.compile=true"], tmp_path)
     lo, hi = torch.zeros(3), torch.tensor([2.0, 1.5, 1.0])
     if cpp_compiler() is not None:
         field = new_field(cfg.mapper, 0, lo, hi, 21, 0)
-        assert field.networks[1] is not field.fusion and field.networks[1]._orig_mod is field.fusion
+        assert field.compiled and field.networks[1]._orig_mod is field.fusion
     plain = new_field(compose_cfg("evaluate", ["task=semslam", *FIELD], tmp_path).mapper, 0, lo, hi, 21, 0)
-    assert plain.networks == (plain.shape, plain.fusion, plain.decoders)
+    assert plain.networks == (plain.shape, plain.fusion, plain.decoders) and not plain.compiled
     monkeypatch.setattr("shutil.which", lambda name: None)
     with pytest.raises(ConfigError, match=r"mapper.compile=true: .*C\+\+ compiler"):
         new_field(cfg.mapper, 0, lo, hi, 21, 0)

@@ -18,10 +18,8 @@ from semmap.neural.render import composite, render_weights
 
 def cpp_compiler() -> str | None:
     """The C++ compiler torch.compile's CPU backend would use (CXX, g++, clang++ or c++ on PATH), or None."""
-    for name in (os.environ.get("CXX") or "g++", "clang++", "c++"):
-        if shutil.which(name):
-            return shutil.which(name)
-    return None
+    found = (shutil.which(name) for name in (os.environ.get("CXX") or "g++", "clang++", "c++"))
+    return next((path for path in found if path), None)
 
 
 class SemanticField(nn.Module):
@@ -74,6 +72,11 @@ class SemanticField(nn.Module):
         logging.getLogger("torch.utils.cpp_extension").setLevel(logging.ERROR)  # "no CUDA runtime": true, and no matter
         self.networks = tuple(torch.compile(part) for part in (self.shape, self.fusion, self.decoders))
         return self
+
+    @property
+    def compiled(self) -> bool:
+        """Whether compile_networks ran (the networks are called through torch.compile)."""
+        return self.networks[1] is not self.fusion
 
     @property
     def alpha_geo(self) -> Tensor:

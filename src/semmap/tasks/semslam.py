@@ -115,7 +115,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     scores = scores_of(outcome, cfg.mapper, progress)
     report = {"task": "semslam", "scene": scene, "data": cfg.data.name, "labels": cfg.labels.name,
               "poses": cfg.poses.name, "fusion": outcome.field.spec["fusion"], "image_size": list(cfg.mapper.image_size),
-              "compiled": bool(cfg.mapper.get("compile")),
+              "compiled": outcome.field.compiled,
               "heldout_every": int(cfg.mapper.heldout_every), **figures_of(outcome, scores)}
     comparison, why = ate_of(outcome, str(t.align))
     report["ate_rmse"] = None if comparison is None else comparison.report["ate_rmse"]

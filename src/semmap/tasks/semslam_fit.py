@@ -138,7 +138,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     steps = module.step_seconds[1:] or module.step_seconds
     report = {"task": "semslam_fit", "scene": scene, "data": cfg.data.name, "labels": cfg.labels.name,
               "poses": cfg.poses.name, "fusion": field.spec["fusion"], "grid": field.spec["grid"],
-              "compiled": bool(m.get("compile")),
+              "compiled": field.compiled,
               "image_size": list(m.image_size), "train_views": len(train_views), "heldout_views": len(held_views),
               **{k: v for k, v in metrics.items()},
               "params": sum(p.numel() for p in field.parameters()),
