@@ -83,7 +83,7 @@ tracking:                # poses=semslam: each new frame's pose, the field froze
   gradient_step: 0.01    # ours: metres of the central differences of optimizer gauss_newton
   prior_translation: null # ours: gauss_newton's motion prior around the guess, standard deviation in metres (0: none;
   prior_rotation_deg: null # null: 1 cm and 0.5 degrees with guess=orb, which needs it, and none with constant_velocity)
-  guess: constant_velocity # constant_velocity (SNI-SLAM) | orb (ours: our ORB front end's frame-to-frame motion on the
+  guess: constant_velocity # constant_velocity (SNI-SLAM) | orb (ours: our ORB front end's (settings: poses.orb) motion on the
                          # full-size frames, ~30 ms a frame, moves the last pose; constant velocity where ORB has none)
   max_loss_growth: 1.5   # ours: ... or its loss is over 1.5x the median of the last ten tracked frames (the map is lost)
   agree_translation: 0.02 # ours: with guess=orb, a frame over max_loss_growth is kept when its tracked pose is within

@@ -6,7 +6,7 @@ source:
   _target_: semmap.tracking.orb.OrbTracker
   extractor:
     _target_: semmap.tracking.features.OrbExtractor
-    n_features: ${poses.n_features}
+    n_features: ${...n_features}
     scale_factor: 1.2
     n_levels: 8
     fast_threshold: 20       # starting FAST threshold ...
@@ -32,4 +32,4 @@ source:
   cull_min_found_ratio: 0.25
   cull_min_observations: 2   # a new point not seen by 2 keyframes within 2 more keyframes is removed
   max_lost: 5                # lost frames in a row before a new segment (fresh map) starts
-  anchor: ${poses.anchor}
+  anchor: ${..anchor}

@@ -57,6 +57,9 @@ EVALUATE = [
     (["data.max_depth=-1"], ["data.max_depth=-1: must be a number > 0"]),  # named, not the keys that copy it
     (["task=track", "align=affine"], ["align=affine: must be one of none, se3, sim3"]),
     (["task=track", "poses=orb", "poses.n_features=10"], ["poses.n_features=10: must be an integer >= 50"]),
+    (["task=semslam", "poses.orb.n_features=10"], ["poses.orb.n_features=10: must be an integer >= 50"]),
+    (["task=semslam", "poses.orb.source.extractor.min_fast_threshold=30"],
+     ["poses.orb.source.extractor.min_fast_threshold=30: must be <= poses.orb.source.extractor.fast_threshold (20)"]),
     (["task=export_onnx", "ckpt_path=model.ckpt", "task.trace_size=[240]"], ["task.trace_size=[240]: must be [H, W]"]),
     (["task=crf_search", "ckpt_path=model.ckpt", "crf.iterations=0"],
      ["crf.iterations=0: must be an integer in 1..5", "leaves the output unchanged"]),

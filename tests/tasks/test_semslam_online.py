@@ -151,14 +151,20 @@ def test_real_seven_scenes_frames_without_labels(tmp_path):
     assert (report["tracking"]["prior_translation"], report["tracking"]["prior_rotation_deg"]) == (0.01, 0.5)
 
 
-def test_the_orb_guess_gives_real_frames_their_motion(seven_scenes):
+def test_the_orb_guess_gives_real_frames_their_motion(seven_scenes, tmp_path):
     """mapper.tracking.guess=orb on 12 real 7-Scenes frames: no motion for the first frame, then each frame's motion
-    since the last is the ground truth's within a centimetre and half a degree."""
+    since the last is the ground truth's within a centimetre and half a degree. The front end has poses.orb's
+    settings, and never its ground-truth anchor."""
     from semmap.geometry.se3 import invert
     from semmap.tasks.semslam_online import MotionFromOrb
     from semmap.neural.tracking import pose_change
 
-    motions = MotionFromOrb(max_depth=8.0)
+    cfg = compose_cfg("evaluate", ["task=semslam", "data=frames", "poses.orb.n_features=1200",
+                                   "poses.orb.source.ransac_threshold=3.0", "poses.orb.anchor=gt"], tmp_path)
+    motions = MotionFromOrb(cfg.poses.orb.source)
+    tracker = motions.stream.tracker
+    assert (tracker.extractor.n_features, tracker.ransac_threshold, tracker.anchor) == (1200, 3.0, "identity")
+    assert tracker.max_depth == cfg.data.max_depth
     frames = [seven_scenes[i] for i in range(12)]
     given = [motions.step(f) for f in frames]
     assert given[0] is None and all(m is not None for m in given[1:])

@@ -113,10 +113,9 @@ class MotionFromOrb:
     ORB's own map, anchored nowhere: no ground truth is read). None where ORB has no pose for either frame or
     started a new map between them; the loop then falls back to the constant-velocity guess."""
 
-    def __init__(self, max_depth: float):
-        from semmap.tracking.orb import OrbTracker
-
-        self.stream = OrbTracker(max_depth=max_depth, anchor="identity").open()
+    def __init__(self, orb: DictConfig):
+        """`orb`: an OrbTracker node (poses=semslam's poses.orb.source, poses=orb's settings)."""
+        self.stream = instantiate(orb, anchor="identity").open()
         self.last: torch.Tensor | None = None
         self.last_segment = -1
 
@@ -199,7 +198,7 @@ def run_online(cfg: DictConfig, frames, indices: list[int], label_source, *, wei
     field = new_field(m, int(cfg.seed or 0), lo, hi, classes.num_classes, feature_dim, fusion)
     slam = OnlineSLAM(field, sampling, weights, mapping, None if fixed is not None else tracking,
                       float(m.grid_lr), float(m.network_lr), int(cfg.seed or 0))
-    motions = MotionFromOrb(float(cfg.data.max_depth)) if fixed is None and tracking.guess == "orb" else None
+    motions = MotionFromOrb(cfg.poses.orb.source) if fixed is None and tracking.guess == "orb" else None
     truth, stamps, heldout = [], [], []
     started, busy = time.perf_counter(), 0.0
     bar = tqdm(indices, desc=desc, unit="frame", disable=not progress)

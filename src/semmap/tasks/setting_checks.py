@@ -112,12 +112,14 @@ def check_occupancy(cfg: DictConfig) -> None:
 
 
 def check_extractor(cfg: DictConfig) -> None:
-    extractor = OmegaConf.select(cfg, "poses.source.extractor")
-    if extractor is None or not {"fast_threshold", "min_fast_threshold"} <= set(extractor):
-        return
-    if extractor.min_fast_threshold > extractor.fast_threshold:
-        raise ConfigError(f"poses.source.extractor.min_fast_threshold={extractor.min_fast_threshold}: must be <= "
-                          f"poses.source.extractor.fast_threshold ({extractor.fast_threshold})")
+    """The ORB extractor's thresholds, of poses=orb (poses.source) and of poses=semslam's ORB guess (poses.orb)."""
+    for key in ("poses.source.extractor", "poses.orb.source.extractor"):
+        extractor = OmegaConf.select(cfg, key)
+        if extractor is None or not {"fast_threshold", "min_fast_threshold"} <= set(extractor):
+            continue
+        if extractor.min_fast_threshold > extractor.fast_threshold:
+            raise ConfigError(f"{key}.min_fast_threshold={extractor.min_fast_threshold}: must be <= "
+                              f"{key}.fast_threshold ({extractor.fast_threshold})")
 
 
 def check_field_scales(cfg: DictConfig) -> None:
