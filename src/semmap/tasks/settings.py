@@ -127,12 +127,11 @@ RULES: dict[str, Rule] = {
     # data
     **{f"data.{k}": r for k, r in DATA.items()}, "data.dataset": Section(),
     **{f"data.dataset.{k}": r for k, r in DATA.items()},
-    # poses
-    **{f"poses.{k}": r for k, r in POSES.items()}, "poses.source": Section(),
-    **{f"poses.source.{k}": r for k, r in {**POSES, **ORB}.items()},
-    # poses=semslam: the ORB front end of mapper.tracking.guess=orb (poses=orb's file at poses.orb)
-    **{f"poses.orb.{k}": r for k, r in POSES.items()}, "poses.orb": Section(), "poses.orb.source": Section(),
-    **{f"poses.orb.source.{k}": r for k, r in {**POSES, **ORB}.items()},
+    # poses, and poses=semslam's ORB front end of mapper.tracking.guess=orb (poses=orb's file at poses.orb)
+    "poses.orb": Section(),
+    **{f"{at}.{k}": r for at in ("poses", "poses.orb") for k, r in POSES.items()},
+    **{f"{at}.source": Section() for at in ("poses", "poses.orb")},
+    **{f"{at}.source.{k}": r for at in ("poses", "poses.orb") for k, r in {**POSES, **ORB}.items()},
     # labels
     "labels.name": text(), "labels.path": path(null=True), "labels.features": Bool(), "labels.ckpt_path": path(null=True),
     "labels.noise": choice("gaussian", "salt_pepper"), "labels.level": probability, "labels.seed": integer(),
