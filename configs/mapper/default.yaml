@@ -37,6 +37,12 @@ sampling:
                          # held-out depth L1 of the same online runs 3.38 -> 3.08 cm on the synthetic room, 4.35 ->
                          # 3.55 cm on 7-Scenes, for ~25% more rendering time; 96: 3.02 and 3.31 cm at twice the time)
   near: 0.1              # metres
+  render_stratified: 0   # ours: samples over the whole ray beside the near-surface ones when a view is rendered
+                         # without depth (mapping draws `stratified`). 0 renders the band around the surface the
+                         # coarse pass found: the field's signed distance in free space stays under the truncation
+                         # (3-6 cm), and 16 such samples in front of the surface pulled the rendered depth near
+                         # (held-out depth L1 of the room's online runs, seeds 0/1/2: 3.08/3.23/4.57 -> 2.89/2.53/
+                         # 3.07 cm with labels=gt; mIoU within 0.6 points)
 loss:
   ssim_rgb: 0.2          # ours: lambda_rgb, the SSIM share of the colour loss (the paper gives no value)
   ssim_sem: 0.2          # ours: lambda_sem, the same for the semantic loss

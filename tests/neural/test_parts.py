@@ -613,3 +613,32 @@ def test_each_geometry_scale_can_take_its_own_kind(tmp_path):
     with pytest.raises(ValueError, match="one kind per scale"):
         SemanticField([0.0, 0.0, 0.0], [1.0, 1.0, 0.5], 4, channels=2, geo_resolutions=(0.5, 0.25),
                       app_resolutions=(0.5, 0.25), geo_grid=["dense"])
+
+
+class FoggyWall(SemanticField):
+    """The wall z = 2 seen from the origin, its signed distance saturating at +-3.5 cm instead of the truncation
+    (as a fitted field's does in free space: the sdf (N,) of 3.5 tanh(gap / 3.5 cm)); grey, one class."""
+
+    def forward(self, points_w):
+        gap = 2.0 - points_w[:, 2]
+        n = points_w.shape[0]
+        return {"sdf": 0.035 * torch.tanh(gap / 0.035), "rgb": torch.full((n, 3), 0.5),
+                "sem": torch.zeros(n, 3)}
+
+
+def test_a_view_renders_the_surface_band_so_free_space_fog_does_not_pull_its_depth_near():
+    """The coarse pass finds the wall at 2 m; rendering only the band around it gives the wall's depth to a few
+    millimetres, where 16 samples over the whole ray (each in the faint free-space density) render it centimetres
+    too near."""
+    from semmap.neural.optimise import render_view
+
+    field = FoggyWall([-2.0, -2.0, 0.0], [2.0, 2.0, 2.5], 3, geo_resolutions=(1.0,), app_resolutions=(1.0,),
+                      channels=2, hidden=4)
+    K = torch.tensor([[20.0, 0.0, 7.5], [0.0, 20.0, 5.5], [0.0, 0.0, 1.0]])
+    band = render_view(field, K, torch.eye(4), 12, 16, Sampling(surface=8, render_stratified=0))
+    fog = render_view(field, K, torch.eye(4), 12, 16, Sampling(surface=8, render_stratified=16))
+    assert bool(band["hit"].all()) and bool(fog["hit"].all())
+    assert float((band["depth"] - 2.0).abs().max()) < 0.005, band["depth"]
+    assert float((fog["depth"] - 2.0).median()) < -0.02, fog["depth"]
+    with pytest.raises(ValueError, match="no samples"):
+        render_view(field, K, torch.eye(4), 12, 16, Sampling(surface=0, render_stratified=0))

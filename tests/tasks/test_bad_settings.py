@@ -77,6 +77,8 @@ EVALUATE = [
     (["task=semslam", "mapper.field.geo_grid=[dense,cubes]"], ["mapper.field.geo_grid=[dense, cubes]: must be one of"]),
     (["task=semslam", "mapper.field.app_resolutions=[0.24]"],
      ["mapper.field.geo_resolutions=[0.12, 0.06] and mapper.field.app_resolutions=[0.24]: must give the same"]),
+    (["task=semslam", "mapper.sampling.surface=0"],
+     ["mapper.sampling.surface=0 and mapper.sampling.render_stratified=0: a view would be rendered with no samples"]),
     (["map.max_depth=${data.nope}"], ["map.max_depth=${data.nope}: cannot be resolved"]),
     # settings that must be given
     (["task=segmentation"], ["ckpt_path must be set", "task=segmentation"]),

@@ -18,13 +18,16 @@ from semmap.neural.render import first_crossing
 class Sampling:
     """Samples per ray: `stratified` over the part of the ray inside the scene box and `surface` within
     +-`band` metres of the observed depth (SNI-SLAM: 32 + 8, band = truncation); `coarse` samples locate the
-    surface when a view is rendered without depth; rays start at `near` metres."""
+    surface when a view is rendered without depth, which then renders the `surface` samples around it and
+    `render_stratified` over the whole ray (0: none, so the field's faint density in free space does not pull the
+    rendered depth near); rays start at `near` metres."""
 
     stratified: int = 32
     surface: int = 8
     band: float = 0.06
     coarse: int = 64
     near: float = 0.1
+    render_stratified: int = 0
 
 
 def step_losses(field: SemanticField, batch: RayBatch, sampling: Sampling, weights: LossWeights,
@@ -48,8 +51,11 @@ def step_losses(field: SemanticField, batch: RayBatch, sampling: Sampling, weigh
 def render_view(field: SemanticField, K: Tensor, T_wc: Tensor, height: int, width: int, sampling: Sampling,
                 chunk: int = 4096) -> dict[str, Tensor]:
     """A whole camera image without depth: a coarse pass finds each ray's first surface (SDF sign change),
-    then stratified plus near-surface samples around it are rendered. -> rgb (3,H,W), depth (H,W) metres
+    then the near-surface samples around it (and `render_stratified` over the ray) are rendered. -> rgb (3,H,W), depth (H,W) metres
     (normalised by the opacity), probs (C,H,W), opacity (H,W), hit (H,W) bool (a surface was found)."""
+    if sampling.surface + sampling.render_stratified < 1:
+        raise ValueError(f"Sampling(surface={sampling.surface}, render_stratified={sampling.render_stratified}): "
+                         "a view would be rendered with no samples; give one of them at least 1")
     device = field.lo.device
     v, u = torch.meshgrid(torch.arange(height, device=device), torch.arange(width, device=device), indexing="ij")
     uv = torch.stack([u.reshape(-1), v.reshape(-1)], dim=1).to(torch.float32)
@@ -64,8 +70,8 @@ def render_view(field: SemanticField, K: Tensor, T_wc: Tensor, height: int, widt
         sdf = field((o[:, None] + t[..., None] * d[:, None]).reshape(-1, 3))["sdf"].reshape(t.shape)
         surface, found = first_crossing(t, sdf)
         found &= inside
-        t = ray_samples(near, far, torch.where(found, surface, torch.zeros_like(surface)), sampling.stratified,
-                        sampling.surface, sampling.band, jitter=False)
+        t = ray_samples(near, far, torch.where(found, surface, torch.zeros_like(surface)),
+                        sampling.render_stratified, sampling.surface, sampling.band, jitter=False)
         r = render_rays(field, o, d, t)
         outs["rgb"].append(r["rgb"]), outs["sem"].append(r["sem"]), outs["opacity"].append(r["opacity"])
         outs["depth"].append(r["depth"] / r["opacity"].clamp_min(1e-6)), outs["hit"].append(found)

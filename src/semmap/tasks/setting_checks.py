@@ -138,6 +138,17 @@ def check_field_scales(cfg: DictConfig) -> None:
                           f"({len(geo)} in mapper.field.geo_resolutions={show(geo)})")
 
 
+def check_render_samples(cfg: DictConfig) -> None:
+    """mapper.sampling: a view rendered without depth needs near-surface or stratified samples."""
+    sampling = OmegaConf.select(cfg, "mapper.sampling")
+    if sampling is None or not {"surface", "render_stratified"} <= set(sampling):
+        return
+    if sampling.surface + sampling.render_stratified < 1:
+        raise ConfigError(f"mapper.sampling.surface={sampling.surface} and mapper.sampling.render_stratified="
+                          f"{sampling.render_stratified}: a view would be rendered with no samples; give one of "
+                          "them at least 1")
+
+
 def check_names(cfg: DictConfig) -> None:
     names, paths = OmegaConf.select(cfg, "task.names"), cfg.get("ckpt_paths")
     if cfg.task.get("name") == "compare_models" and names is not None and len(names) != len(paths or []):
@@ -170,7 +181,7 @@ def check_maps(cfg: DictConfig) -> None:
 
 
 CHECKS: list[Callable[[DictConfig], None]] = [check_training, check_occupancy, check_extractor, check_field_scales,
-                                              check_names, check_maps, check_output_dir]
+                                              check_render_samples, check_names, check_maps, check_output_dir]
 
 
 def check_settings(cfg: DictConfig) -> None:

@@ -91,7 +91,7 @@ MAPPER = {
                                      note="one kind per geometry scale"), null=True),
     "field.fusion": choice("concat", "cross", "cross_self"),
     "sampling.stratified": count, "sampling.surface": integer(0), "sampling.band": positive,
-    "sampling.coarse": integer(2), "sampling.near": positive,
+    "sampling.coarse": integer(2), "sampling.near": positive, "sampling.render_stratified": integer(0),
     "weights.rgb": nonnegative, "weights.sem": nonnegative, "weights.depth": nonnegative, "weights.feat": nonnegative,
     "loss.ssim_rgb": fraction, "loss.ssim_sem": fraction, "loss.ce_sem": nonnegative, "loss.sdf": nonnegative,
     "patches": count, "patch_size": integer(3, note="pixels per patch side (SSIM needs at least 3)"),
