@@ -39,8 +39,9 @@ sampling:
   near: 0.1              # metres
   render_stratified: 0   # ours: samples over the whole ray beside the near-surface ones when a view is rendered
                          # without depth (mapping draws `stratified`). 0 renders the band around the surface the
-                         # coarse pass found: the field's signed distance in free space stays under the truncation
-                         # (3-6 cm), and 16 such samples in front of the surface pulled the rendered depth near
+                         # coarse pass found: the field's signed distance in free space falls short of the truncation
+                         # (5% of samples under 3-4.5 cm), and 16 such samples in front of the surface pulled the
+                         # rendered depth near
                          # (held-out depth L1 of the room's online runs, seeds 0/1/2: 3.08/3.23/4.57 -> 2.89/2.53/
                          # 3.07 cm with labels=gt; mIoU within 0.6 points)
 loss:

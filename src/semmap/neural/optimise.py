@@ -51,8 +51,8 @@ def step_losses(field: SemanticField, batch: RayBatch, sampling: Sampling, weigh
 def render_view(field: SemanticField, K: Tensor, T_wc: Tensor, height: int, width: int, sampling: Sampling,
                 chunk: int = 4096) -> dict[str, Tensor]:
     """A whole camera image without depth: a coarse pass finds each ray's first surface (SDF sign change),
-    then the near-surface samples around it (and `render_stratified` over the ray) are rendered. -> rgb (3,H,W), depth (H,W) metres
-    (normalised by the opacity), probs (C,H,W), opacity (H,W), hit (H,W) bool (a surface was found)."""
+    then the near-surface samples around it (and `render_stratified` over the ray) are rendered. -> rgb (3,H,W),
+    depth (H,W) metres (normalised by the opacity), probs (C,H,W), opacity (H,W), hit (H,W) bool (a surface was found)."""
     if sampling.surface + sampling.render_stratified < 1:
         raise ValueError(f"Sampling(surface={sampling.surface}, render_stratified={sampling.render_stratified}): "
                          "a view would be rendered with no samples; give one of them at least 1")
