@@ -49,6 +49,11 @@ loss:
   ssim_sem: 0.2          # ours: lambda_sem, the same for the semantic loss
   ce_sem: 1.0            # ours: weight of the cross-entropy inside the semantic loss
   sdf: 1.0               # SNI-SLAM's SDF and free-space terms (ours to keep: 0 = the paper's four losses alone)
+  sem_moves_surface: false # ours: whether the semantic loss reaches the signed distance through the semantic density
+                         # (true) or only through the features the heads share (false: the semantics are rendered
+                         # with weights of the detached SDF; room, 6 seeds, constant velocity: depth L1
+                         # 2.92 -> 2.57 cm with labels=gt, 2.63 -> 2.55 cm with salt-and-pepper 0.3 at 1.8 points
+                         # less mIoU there; ATE within the seeds' spread)
 patches: 8               # ours: 8 patches of 8x8 = 512 pixels per iteration (SNI-SLAM maps 4000 on a GPU)
 patch_size: 8            # ours: pixels per patch side (SSIM needs patches, not single pixels)
 grid_lr: 0.01            # ours: Adam rate of the feature planes

@@ -464,6 +464,27 @@ def test_render_rays_opacity():
         assert torch.allclose(out["sdf"], field(pts.reshape(-1, 3))["sdf"].reshape(R, S), atol=1e-6)
 
 
+def test_semantics_can_be_kept_from_moving_the_surface():
+    torch.manual_seed(0)
+    field = small_field()
+    R, S = 6, 16
+    origins = torch.full((R, 3), 0.1)
+    dirs = torch.nn.functional.normalize(torch.rand(R, 3) + 0.1, dim=1)
+    t = torch.linspace(0.05, 0.9, S).expand(R, S).clone()
+    outs = {}
+    for moves in (True, False):
+        field.zero_grad(set_to_none=True)
+        out = render_rays(field, origins, dirs, t, sem_moves_surface=moves)
+        out["sdf"].retain_grad()
+        (-(out["sem"][:, 3].clamp_min(1e-6)).log().mean()).backward()  # a semantic loss alone
+        outs[moves] = (out["sem"].detach(), out["sdf"].grad, [p.grad for p in field.sem.parameters()])
+    assert torch.allclose(outs[True][0], outs[False][0])  # the same rendering either way
+    assert outs[True][1] is not None and float(outs[True][1].abs().max()) > 0  # the paper's way: it moves the SDF
+    assert outs[False][1] is None or float(outs[False][1].abs().max()) == 0.0  # detached: it does not
+    assert any(g is not None and float(g.abs().max()) > 0 for g in outs[False][2])  # it still trains the features
+    assert LossWeights().sem_moves_surface is True
+
+
 def test_two_token_attention_equals_the_softmax_form():
     """K = 2 (the default scales) takes the closed form; it gives what the general softmax over tokens gives, with
     the same gradients."""

@@ -79,6 +79,8 @@ EVALUATE = [
      ["mapper.field.geo_resolutions=[0.12, 0.06] and mapper.field.app_resolutions=[0.24]: must give the same"]),
     (["task=semslam", "mapper.sampling.surface=0"],
      ["mapper.sampling.surface=0 and mapper.sampling.render_stratified=0: a view would be rendered with no samples"]),
+    (["task=semslam", "mapper.loss.sem_moves_surface=maybe"],
+     ["mapper.loss.sem_moves_surface=maybe: must be true or false"]),
     (["map.max_depth=${data.nope}"], ["map.max_depth=${data.nope}: cannot be resolved"]),
     # settings that must be given
     (["task=segmentation"], ["ckpt_path must be set", "task=segmentation"]),

@@ -115,15 +115,20 @@ class SemanticField(nn.Module):
         return {"grids": grids, "networks": [p for p in self.parameters() if id(p) not in ids]}
 
 
-def render_rays(field: SemanticField, origins: Tensor, dirs: Tensor, t: Tensor) -> dict[str, Tensor]:
+def render_rays(field: SemanticField, origins: Tensor, dirs: Tensor, t: Tensor,
+                sem_moves_surface: bool = True) -> dict[str, Tensor]:
     """Render rays (R,3), (R,3) at sorted sample depths t (R,S) -> rgb (R,3), depth (R,) (as the paper: the
     weighted sum of sample depths), sem (R,C) rendered class probabilities, feat (R,F), opacity (R,) the sum of
-    the geometric weights, opacity_sem (R,), and per sample sdf (R,S) metres and t."""
+    the geometric weights, opacity_sem (R,), and per sample sdf (R,S) metres and t. sem_moves_surface False
+    renders the semantics with weights of the detached signed distance: a loss on them then reaches the signed
+    distance only through the features the heads share, not through the semantic density."""
     R, S = t.shape
     points = (origins[:, None, :] + t[..., None] * dirs[:, None, :]).reshape(-1, 3)
     out = field(points)
     sdf = out["sdf"].reshape(R, S)
     sigma_geo, sigma_sem = field.densities(sdf)
+    if not sem_moves_surface:
+        _, sigma_sem = field.densities(sdf.detach())
     w_geo, w_sem = render_weights(sigma_geo), render_weights(sigma_sem)
     result = {"rgb": composite(w_geo, out["rgb"].reshape(R, S, 3)), "depth": composite(w_geo, t),
               "sem": composite(w_sem, torch.softmax(out["sem"], dim=-1).reshape(R, S, -1)),

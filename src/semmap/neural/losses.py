@@ -16,7 +16,8 @@ class LossWeights:
     """lambda_r, lambda_s, lambda_d, lambda_f of L = lr l_rgb + ls l_sem + ld l_depth + lf l_feat (the paper's
     Table 6 presets in configs/mapper/weights); ssim_rgb, ssim_sem the SSIM shares inside l_rgb and l_sem;
     ce_sem the weight of the cross-entropy inside l_sem; sdf the weight of the SDF and free-space terms (0: the
-    paper's four terms alone)."""
+    paper's four terms alone); sem_moves_surface whether l_sem's gradient reaches the signed distance through the
+    semantic density (True, as the paper renders; see field.render_rays)."""
 
     rgb: float = 0.3
     sem: float = 0.2
@@ -26,6 +27,7 @@ class LossWeights:
     ssim_sem: float = 0.2
     ce_sem: float = 1.0
     sdf: float = 1.0
+    sem_moves_surface: bool = True
 
 
 def as_patches(values: Tensor, size: int) -> Tensor:
