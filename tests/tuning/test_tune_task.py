@@ -144,9 +144,14 @@ def test_validation_runs_land_within_the_bands_of_their_predictions(tuned, mobil
     for v in validation:
         p, m = v["predicted"], v["measured"]
         assert m["inference_frames"] >= 1 and m["points"] > 0
-        # within the standard error band: the prediction's and the measurement's (over its views) combined
-        assert abs(m["overall_acc"] - p["overall_acc"]) <= 2 * math.hypot(p["overall_se"], m["overall_se"]), v
-        assert abs(m["class_acc"] - p["class_acc"]) <= 2 * math.hypot(p["class_se"], m["class_se"]), v
+        # within the band of the prediction's held-out error (the accuracy model's leave-one-out RMSE) and the
+        # measurement's standard error over its views, combined
+        fit = report["accuracy_fit"]
+        assert p["overall_rmse"] == fit["loo_rmse"][fit["kind"]]["overall"] > 0
+        assert p["class_rmse"] == fit["loo_rmse"][fit["kind"]]["per_class"] > 0
+        assert report["validation_bands"] == {"accuracy_rmse": 2.0, "time_rmse": 2.0}
+        assert abs(m["overall_acc"] - p["overall_acc"]) <= 2 * math.hypot(p["overall_rmse"], m["overall_se"]), v
+        assert abs(m["class_acc"] - p["class_acc"]) <= 2 * math.hypot(p["class_rmse"], m["class_se"]), v
         # the density model counts K / s inference frames where a scene of K keyframes has ceil(K / s)
         frames = m["keyframes"] / v["s"]
         assert v["density_rel_error"] == pytest.approx(frames / math.ceil(frames) - 1, abs=0.03)

@@ -40,8 +40,9 @@ from semmap.utils.io import file_digest, read_json, write_json_atomic, write_tex
 log = logging.getLogger(__name__)
 WIDTH_KEYS = {0.5: "tune.ckpt_w05", 1.0: "tune.ckpt_w1"}
 SAMPLES_VERSION = 1
-SE_BAND = 2.0      # validation: measured accuracy within this many standard errors of the prediction (the
-                   # prediction's and the measurement's over its views, combined)
+ACC_BAND = 2.0     # validation: measured accuracy within this many of the prediction's held-out error (the accuracy
+                   # model's leave-one-out RMSE) and the measurement's standard error over its views, combined: the
+                   # standard error of a fitted mean leaves out the model's misfit (r and c enter linearly)
 RMSE_BAND = 2.0    # ... and measured time within this many fitted RMSEs
 
 
@@ -240,9 +241,11 @@ def no_feasible_message(rows: list[dict], keyframe_ms: float) -> str:
 
 
 def validate(rows: list[dict], count: int, run: SceneRun, sources, timing_report: dict, eval_frames,
-             progress: bool, drift: float = 1.0) -> list[dict]:
+             progress: bool, drift: float = 1.0, accuracy_rmse: dict | None = None) -> list[dict]:
     """Up to `count` front settings (spread from most accurate to densest) through the real pipeline; their times
-    are judged against the predictions scaled by the machine's drift since the timing samples (machine_drift)."""
+    are judged against the predictions scaled by the machine's drift since the timing samples (machine_drift), their
+    accuracies against the accuracy model's held-out error (accuracy_rmse: {'overall', 'per_class'} -> the
+    leave-one-out RMSE of the model in use; the predictions' standard errors where it is not given)."""
     front = sorted((r for r in rows if r["on_front"]), key=lambda r: r["density"])
     out = []
     # the held-out RMSE of what is predicted: the network alone at I = 0, network + CRF together at I >= 1
@@ -256,10 +259,14 @@ def validate(rows: list[dict], count: int, run: SceneRun, sources, timing_report
                                "overall_se": r["pred_overall_se"], "class_se": r["pred_class_se"],
                                "ms": r["pred_ms"], "points": r["pred_points"], "rmse_ms": rmse,
                                "ms_now": r["pred_ms"] * drift, "rmse_ms_now": rmse * drift}}
-        band = lambda key, se: SE_BAND * math.hypot(r[f"pred_{se}_se"], measured[f"{se}_se"])  # noqa: E731
+        for name, target in (("overall", "overall"), ("class", "per_class")):
+            held_out = (accuracy_rmse or {}).get(target, math.nan)
+            entry["predicted"][f"{name}_rmse"] = held_out if math.isfinite(held_out) else r[f"pred_{name}_se"]
+        predicted = entry["predicted"]
+        band = lambda name: ACC_BAND * math.hypot(predicted[f"{name}_rmse"], measured[f"{name}_se"])  # noqa: E731
         entry["within"] = {
-            "overall_acc": abs(measured["overall_acc"] - r["pred_overall_acc"]) <= band("overall_acc", "overall"),
-            "class_acc": abs(measured["class_acc"] - r["pred_class_acc"]) <= band("class_acc", "class"),
+            "overall_acc": abs(measured["overall_acc"] - r["pred_overall_acc"]) <= band("overall"),
+            "class_acc": abs(measured["class_acc"] - r["pred_class_acc"]) <= band("class"),
             "ms": abs(measured["ms"] - r["pred_ms"] * drift) <= RMSE_BAND * rmse * drift}
         entry["density_rel_error"] = (r["pred_points"] / measured["points"] - 1.0) if measured["points"] else math.nan
         out.append(entry)
@@ -382,7 +389,8 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
                                min_depth, max_depth, False, indices=control)
         drift = machine_drift(timing, again, control)
     validation = [] if not feasible else validate(rows, int(t.validate), run_, sources, timing_report,
-                                                  t.eval_frames, progress, drift["factor"])
+                                                  t.eval_frames, progress, drift["factor"],
+                                                  acc_info["loo_rmse"][acc_info["kind"]])
     seconds["validation"] = time.perf_counter() - start
     chosen = choose(rows, str(t.objective), str(t.choose), float(t.min_density)) if feasible else None
     write_json_atomic(output_dir / "pareto.json", rows)
@@ -398,7 +406,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
               "feasible": feasible, "on_front": sum(r["on_front"] for r in rows),
               "front": [r for r in sorted(rows, key=lambda r: r["density"]) if r["on_front"]],
               "validation": validation, "validation_scene": val_scene, "machine_drift": drift,
-              "validation_bands": {"accuracy_se": SE_BAND, "time_rmse": RMSE_BAND},
+              "validation_bands": {"accuracy_rmse": ACC_BAND, "time_rmse": RMSE_BAND},
               "chosen": chosen, "seconds": seconds}
     if not feasible:
         report["message"] = no_feasible_message(rows, keyframe_ms)

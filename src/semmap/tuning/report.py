@@ -63,15 +63,17 @@ def front_rows(report: dict) -> tuple[list[str], list[list]]:
 
 
 def validation_rows(report: dict) -> tuple[list[str], list[list]]:
-    headers = ["w", "r", "c", "s", "I", "overall (%) pred / measured", "per-class (%) pred / measured",
+    headers = ["w", "r", "c", "s", "I", "overall (%) pred ± held-out RMSE / measured ± SE",
+               "per-class (%) pred / measured",
                "ms pred (now) / measured", "points pred / measured", "within bands (acc, class, ms)"]
     rows = []
     for v in report["validation"]:
         p, m, w = v["predicted"], v["measured"], v["within"]
         rows.append([f"{v['w']:g}", f"{v['r']:.3f}", f"{v['c']:.3f}", v["s"], v["I"],
-                     f"{pct(p['overall_acc'])} ± {pct(p['overall_se'])} / {pct(m['overall_acc'])} ± "
-                     f"{pct(m['overall_se'])}",
-                     f"{pct(p['class_acc'])} ± {pct(p['class_se'])} / {pct(m['class_acc'])} ± {pct(m['class_se'])}",
+                     f"{pct(p['overall_acc'])} ± {pct(p.get('overall_rmse', p['overall_se']))} / "
+                     f"{pct(m['overall_acc'])} ± {pct(m['overall_se'])}",
+                     f"{pct(p['class_acc'])} ± {pct(p.get('class_rmse', p['class_se']))} / {pct(m['class_acc'])} ± "
+                     f"{pct(m['class_se'])}",
                      f"{num(p['ms'])} ({num(p.get('ms_now', p['ms']))} ± {num(p.get('rmse_ms_now', p['rmse_ms']))})"
                      f" / {num(m['ms'])}",
                      f"{p['points']:.0f} / {m['points']}",
@@ -110,8 +112,8 @@ def sections(report: dict) -> list[tuple[str, str, tuple]]:
          f"{report['feasible']} of {report['samples']['candidates']} candidates are real-time, {report['on_front']} "
          f"on the front of {report['objective'].replace('_', '-')} accuracy against density.", front_rows(report)),
         ("Validation: the real pipeline on the whole scene", f"{report['validation_scene']}, every s-th keyframe; "
-         f"bands: accuracy within {b['accuracy_se']:g} standard errors (the prediction's and the measurement's over "
-         f"its views, combined), time within {b['time_rmse']:g} held-out RMSEs of what is predicted (the network "
+         f"bands: accuracy within {b['accuracy_rmse']:g} of the prediction's held-out error (the accuracy model's "
+         f"leave-one-out RMSE) and the measurement's standard error over its views, combined, time within {b['time_rmse']:g} held-out RMSEs of what is predicted (the network "
          "alone at I = 0, network and CRF as one at I >= 1), the prediction scaled to the machine's speed now: "
          f"{len(report.get('machine_drift', {}).get('samples', []))} timing samples measured again just before "
          f"these runs ran at {report.get('machine_drift', {}).get('factor', 1.0):.3f}x their first time "
