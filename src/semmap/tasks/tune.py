@@ -240,12 +240,12 @@ def no_feasible_message(rows: list[dict], keyframe_ms: float) -> str:
             "(the fits are in report.json)")
 
 
-def validate(rows: list[dict], count: int, run: SceneRun, sources, timing_report: dict, eval_frames,
-             progress: bool, drift: float = 1.0, accuracy_rmse: dict | None = None) -> list[dict]:
+def validate(rows: list[dict], count: int, run: SceneRun, sources, timing_report: dict, accuracy_rmse: dict,
+             eval_frames, progress: bool, drift: float = 1.0) -> list[dict]:
     """Up to `count` front settings (spread from most accurate to densest) through the real pipeline; their times
     are judged against the predictions scaled by the machine's drift since the timing samples (machine_drift), their
     accuracies against the accuracy model's held-out error (accuracy_rmse: {'overall', 'per_class'} -> the
-    leave-one-out RMSE of the model in use; the predictions' standard errors where it is not given)."""
+    leave-one-out RMSE of the model in use)."""
     front = sorted((r for r in rows if r["on_front"]), key=lambda r: r["density"])
     out = []
     # the held-out RMSE of what is predicted: the network alone at I = 0, network + CRF together at I >= 1
@@ -258,10 +258,8 @@ def validate(rows: list[dict], count: int, run: SceneRun, sources, timing_report
                  "predicted": {"overall_acc": r["pred_overall_acc"], "class_acc": r["pred_class_acc"],
                                "overall_se": r["pred_overall_se"], "class_se": r["pred_class_se"],
                                "ms": r["pred_ms"], "points": r["pred_points"], "rmse_ms": rmse,
+                               "overall_rmse": accuracy_rmse["overall"], "class_rmse": accuracy_rmse["per_class"],
                                "ms_now": r["pred_ms"] * drift, "rmse_ms_now": rmse * drift}}
-        for name, target in (("overall", "overall"), ("class", "per_class")):
-            held_out = (accuracy_rmse or {}).get(target, math.nan)
-            entry["predicted"][f"{name}_rmse"] = held_out if math.isfinite(held_out) else r[f"pred_{name}_se"]
         predicted = entry["predicted"]
         band = lambda name: ACC_BAND * math.hypot(predicted[f"{name}_rmse"], measured[f"{name}_se"])  # noqa: E731
         entry["within"] = {
@@ -389,8 +387,8 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
                                min_depth, max_depth, False, indices=control)
         drift = machine_drift(timing, again, control)
     validation = [] if not feasible else validate(rows, int(t.validate), run_, sources, timing_report,
-                                                  t.eval_frames, progress, drift["factor"],
-                                                  acc_info["loo_rmse"][acc_info["kind"]])
+                                                  acc_info["loo_rmse"][acc_info["kind"]], t.eval_frames, progress,
+                                                  drift["factor"])
     seconds["validation"] = time.perf_counter() - start
     chosen = choose(rows, str(t.objective), str(t.choose), float(t.min_density)) if feasible else None
     write_json_atomic(output_dir / "pareto.json", rows)

@@ -64,8 +64,8 @@ def front_rows(report: dict) -> tuple[list[str], list[list]]:
 
 def validation_rows(report: dict) -> tuple[list[str], list[list]]:
     headers = ["w", "r", "c", "s", "I", "overall (%) pred ± held-out RMSE / measured ± SE",
-               "per-class (%) pred / measured",
-               "ms pred (now) / measured", "points pred / measured", "within bands (acc, class, ms)"]
+               "per-class (%) pred ± held-out RMSE / measured ± SE", "ms pred (now) / measured",
+               "points pred / measured", "within bands (acc, class, ms)"]
     rows = []
     for v in report["validation"]:
         p, m, w = v["predicted"], v["measured"], v["within"]
@@ -113,8 +113,9 @@ def sections(report: dict) -> list[tuple[str, str, tuple]]:
          f"on the front of {report['objective'].replace('_', '-')} accuracy against density.", front_rows(report)),
         ("Validation: the real pipeline on the whole scene", f"{report['validation_scene']}, every s-th keyframe; "
          f"bands: accuracy within {b['accuracy_rmse']:g} of the prediction's held-out error (the accuracy model's "
-         f"leave-one-out RMSE) and the measurement's standard error over its views, combined, time within {b['time_rmse']:g} held-out RMSEs of what is predicted (the network "
-         "alone at I = 0, network and CRF as one at I >= 1), the prediction scaled to the machine's speed now: "
+         f"leave-one-out RMSE) and the measurement's standard error over its views, combined, time within "
+         f"{b['time_rmse']:g} held-out RMSEs of what is predicted (the network alone at I = 0, network and CRF "
+         "as one at I >= 1), the prediction scaled to the machine's speed now: "
          f"{len(report.get('machine_drift', {}).get('samples', []))} timing samples measured again just before "
          f"these runs ran at {report.get('machine_drift', {}).get('factor', 1.0):.3f}x their first time "
          "(other load on the machine, clock changes).",
