@@ -348,3 +348,32 @@ def test_the_orb_guess_brings_its_motion_prior_unless_one_is_given():
     assert (velocity.prior_translation, velocity.prior_rotation_deg) == (0.0, 0.0)
     given = TrackingSettings(guess="orb", prior_translation=0.0, prior_rotation_deg=2.0)
     assert (given.prior_translation, given.prior_rotation_deg) == (0.0, 2.0)
+
+
+@pytest.mark.parametrize("joint", [True, False])
+def test_joint_mapping_moves_a_planted_pose_error_towards_the_truth(field_and_views, joint):
+    """mapping.joint_poses: mapping a window whose newest pose is planted 2 cm / 1 degree off the truth moves that
+    pose back towards it (the field was fitted at the true poses) and writes it to its record; the first frame's
+    pose fixes the map's frame and stays as it was. Without it the poses are left alone."""
+    import copy
+
+    field, views = field_and_views
+    settings = MappingSettings(patches=8, joint_poses=joint, pose_lr=0.002)
+    slam = OnlineSLAM(copy.deepcopy(field).train(), SAMPLING, LossWeights(), settings,
+                      TrackingSettings(optimizer="gauss_newton"), seed=2)
+    frames = [0, 4, 8]
+    planted = views[8].T_wc @ offset([0.015, -0.01, 0.01], 1.0)
+    window = [views[0], views[4], FieldView(**{**views[8].__dict__, "T_wc": planted})]
+    slam.records = [FrameRecord(i, views[i].name, (planted if i == 8 else views[i].T_wc).clone()) for i in range(9)]
+    slam.map(window, 40, "test", 8, frames)
+    before_m, before_deg = pose_change(planted, views[8].T_wc)
+    after_m, after_deg = pose_change(slam.records[8].T_wc, views[8].T_wc)
+    assert torch.equal(slam.records[0].T_wc, views[0].T_wc)
+    assert not slam.records[8].T_wc.requires_grad
+    if joint:
+        assert after_m < 0.6 * before_m, (before_m, after_m)
+        assert after_deg < 0.8 * before_deg, (before_deg, after_deg)
+        assert pose_change(slam.records[4].T_wc, views[4].T_wc)[0] < 0.01  # a good pose stays good
+    else:
+        assert torch.equal(slam.records[8].T_wc, planted) and torch.equal(slam.records[4].T_wc, views[4].T_wc)
+

@@ -81,6 +81,8 @@ EVALUATE = [
      ["mapper.sampling.surface=0 and mapper.sampling.render_stratified=0: a view would be rendered with no samples"]),
     (["task=semslam", "mapper.loss.sem_moves_surface=maybe"],
      ["mapper.loss.sem_moves_surface=maybe: must be true or false"]),
+    (["task=semslam", "mapper.mapping.joint_poses=often"], ["mapper.mapping.joint_poses=often: must be true or false"]),
+    (["task=semslam", "mapper.mapping.pose_lr=0"], ["mapper.mapping.pose_lr=0"]),
     (["map.max_depth=${data.nope}"], ["map.max_depth=${data.nope}: cannot be resolved"]),
     # settings that must be given
     (["task=segmentation"], ["ckpt_path must be set", "task=segmentation"]),

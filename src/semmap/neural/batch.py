@@ -32,7 +32,7 @@ class FieldView:
 class RayBatch:
     """P patches of p x p pixels, rays in patch-major, row-major order (R = P*p*p): origins, dirs (R,3), rgb (R,3),
     depth (R,), probs (R,C), labels (R,) int64 (arg-max over classes 1..C-1, 0 where unlabelled), labelled (R,) bool,
-    features (R,F) or None, patch: p."""
+    features (R,F) or None, patch: p, view (R,) int64: the index of each ray's view in the list it was drawn from."""
 
     origins: Tensor
     dirs: Tensor
@@ -43,6 +43,7 @@ class RayBatch:
     labelled: Tensor
     features: Tensor | None
     patch: int
+    view: Tensor | None = None
 
 
 def sample_patches(views: list[FieldView], patches: int, size: int, generator: torch.Generator | None = None) -> RayBatch:
@@ -68,7 +69,8 @@ def sample_patches(views: list[FieldView], patches: int, size: int, generator: t
         features = None
         if view.features is not None:
             features = view.features[:, v, u].T
-        parts.append((origins, dirs, view.rgb[:, v, u].T, view.depth[v, u], probs, labels, labelled, features))
+        parts.append((origins, dirs, view.rgb[:, v, u].T, view.depth[v, u], probs, labels, labelled, features,
+                      torch.full_like(v, k)))
     cat = [torch.cat([p[i] for p in parts]) for i in range(7)]
     features = torch.cat([p[7] for p in parts]) if parts[0][7] is not None else None
-    return RayBatch(*cat, features=features, patch=size)
+    return RayBatch(*cat, features=features, patch=size, view=torch.cat([p[8] for p in parts]))

@@ -8,10 +8,11 @@ import time
 from dataclasses import dataclass, field as dc_field, replace
 
 import torch
+from kornia.geometry.liegroup import Se3
 from torch import Tensor
 
 from semmap.errors import SemmapError
-from semmap.neural.batch import FieldView, sample_patches
+from semmap.neural.batch import FieldView, RayBatch, sample_patches
 from semmap.neural.field import SemanticField
 from semmap.neural.losses import LossWeights
 from semmap.neural.optimise import Sampling, make_optimizer, step_losses
@@ -28,7 +29,9 @@ class FieldDiverged(SemmapError):
 class MappingSettings:
     """first_iterations on the first frame, then `iterations` every `every` frames on `patches` patches of
     `patch_size` pixels (`stratified` + `surface` samples per ray) drawn from the current frame and up to window - 1 keyframes (`selection`: the most recent
-    ones, or a random draw from all); a frame becomes a keyframe every `keyframe_every` frames."""
+    ones, or a random draw from all); a frame becomes a keyframe every `keyframe_every` frames. joint_poses: the
+    tracked poses of the mapped views (all but the first frame's) are optimised with the field (SNI-SLAM's
+    joint_opt, a bundle adjustment over the window), by Adam at `pose_lr` on an se(3) update of each."""
 
     first_iterations: int = 100
     iterations: int = 10
@@ -40,6 +43,8 @@ class MappingSettings:
     patch_size: int = 8
     stratified: int = 16
     surface: int = 8
+    joint_poses: bool = False
+    pose_lr: float = 0.001
 
 
 @dataclass
@@ -62,8 +67,8 @@ class FrameRecord:
     map_loss: float = math.nan
 
 
-def select_window(keyframes: list[FieldView], size: int, selection: str, generator: torch.Generator) -> list[FieldView]:
-    """Up to `size` keyframes: the last ones ('recent') or a random draw ('random')."""
+def select_window(keyframes: list, size: int, selection: str, generator: torch.Generator) -> list:
+    """Up to `size` of the keyframes (in their order): the last ones ('recent') or a random draw ('random')."""
     if selection not in SELECTIONS:
         raise ValueError(f"keyframe selection must be one of {', '.join(SELECTIONS)}, got {selection!r}")
     if size <= 0 or not keyframes:
@@ -93,6 +98,7 @@ class OnlineSLAM:
     seed: int = 0
     records: list[FrameRecord] = dc_field(default_factory=list)
     keyframes: list[FieldView] = dc_field(default_factory=list)
+    keyframe_indices: list[int] = dc_field(default_factory=list)
 
     def __post_init__(self):
         self.optimizer = make_optimizer(self.field, self.grid_lr, self.network_lr)
@@ -156,13 +162,18 @@ class OnlineSLAM:
         if usable and (index == 0 or self._since_map >= self.mapping.every):
             started = time.perf_counter()
             iterations = self.mapping.first_iterations if index == 0 else self.mapping.iterations
-            window = select_window(self.keyframes, self.mapping.window - 1, self.mapping.selection, self.generator)
-            record.map_loss = self.map(window + [posed_view], iterations, view.name, index)
+            picked = select_window(list(range(len(self.keyframes))), self.mapping.window - 1,
+                                   self.mapping.selection, self.generator)
+            frames = [self.keyframe_indices[k] for k in picked] + [index]
+            record.map_loss = self.map([self.keyframes[k] for k in picked] + [posed_view], iterations, view.name,
+                                       index, frames)
+            posed_view = replace(posed_view, T_wc=record.T_wc)
             record.map_seconds = time.perf_counter() - started
             record.mapped = True
             self._since_map = 0
         if record.keyframe:
             self.keyframes.append(posed_view)
+            self.keyframe_indices.append(index)
         return record
 
     def agrees_with_motion(self, T_tracked: Tensor, guess: Tensor, motion: Tensor | None) -> bool:
@@ -174,18 +185,58 @@ class OnlineSLAM:
         metres, degrees = pose_change(T_tracked, guess)
         return metres <= self.tracking.agree_translation and degrees <= self.tracking.agree_rotation_deg
 
-    def map(self, views: list[FieldView], iterations: int, name: str, index: int) -> float:
-        """`iterations` steps on the views' patches -> the last total loss; FieldDiverged on a non-finite one."""
+    def map(self, views: list[FieldView], iterations: int, name: str, index: int, frames: list[int]) -> float:
+        """`iterations` steps on the views' patches -> the last total loss; FieldDiverged on a non-finite one.
+        frames: each view's frame index; with mapping.joint_poses the tracked views' poses move with the field, and
+        the moved poses are written back to their records and keyframes."""
+        adjust = self.mapping.joint_poses and self.tracking is not None and any(f > 0 for f in frames)
+        if adjust:
+            moving = torch.tensor([f > 0 for f in frames])  # the first frame's pose fixes the map's frame
+            start = torch.stack([v.T_wc.to(torch.float32) for v in views])
+            xi = torch.zeros(len(views), 6, requires_grad=True)
+            pose_optimizer = torch.optim.Adam([xi], lr=self.mapping.pose_lr)
+            in_camera = [replace(v, T_wc=torch.eye(4)) for v in views]
         total = math.nan
         for _ in range(iterations):
-            batch = sample_patches(views, self.mapping.patches, self.mapping.patch_size, self.generator)
+            if adjust:
+                poses = start @ Se3.exp(xi * moving[:, None]).matrix()
+                batch = sample_patches(in_camera, self.mapping.patches, self.mapping.patch_size, self.generator)
+                batch = in_world(batch, poses)
+            else:
+                batch = sample_patches(views, self.mapping.patches, self.mapping.patch_size, self.generator)
             terms = step_losses(self.field, batch, self._map_sampling, self.weights, self.generator)
             bad = [k for k, v in terms.items() if not bool(torch.isfinite(v))]
             if bad:
                 raise FieldDiverged(f"frame {name} (index {index}): the mapping loss became non-finite "
                                     f"({', '.join(bad)}): lower the learning rates (mapper.grid_lr, mapper.network_lr)")
             self.optimizer.zero_grad(set_to_none=True)
+            if adjust:
+                pose_optimizer.zero_grad(set_to_none=True)
             terms["total"].backward()
             self.optimizer.step()
+            if adjust:
+                pose_optimizer.step()
             total = float(terms["total"].detach())
+        if adjust:
+            with torch.no_grad():
+                poses = start @ Se3.exp(xi * moving[:, None]).matrix()
+            self.move_poses(frames, poses)
         return total
+
+    def move_poses(self, frames: list[int], poses: Tensor):
+        """Write the jointly optimised poses (V,4,4) of frames (V frame indices) to their records and keyframes."""
+        where = {f: k for k, f in enumerate(self.keyframe_indices)}
+        for f, T in zip(frames, poses):
+            if f == 0:
+                continue
+            self.records[f].T_wc = T.detach().clone()
+            if f in where:
+                self.keyframes[where[f]] = replace(self.keyframes[where[f]], T_wc=self.records[f].T_wc)
+
+
+def in_world(batch: RayBatch, poses: Tensor) -> RayBatch:
+    """A batch drawn in the views' camera frames, its rays moved to the world by each ray's view pose (V,4,4)
+    (differentiable in the poses)."""
+    T = poses[batch.view]
+    dirs = (T[:, :3, :3] @ batch.dirs[:, :, None])[:, :, 0]
+    return replace(batch, origins=T[:, :3, 3], dirs=dirs)

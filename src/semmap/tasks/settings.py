@@ -117,6 +117,7 @@ MAPPER = {
     "mapping.first_iterations": count, "mapping.iterations": integer(0), "mapping.every": count,
     "mapping.window": count, "mapping.keyframe_every": count, "mapping.selection": choice("recent", "random"),
     "mapping.patches": count, "mapping.stratified": count, "mapping.surface": integer(0), "mapping.patch_size": integer(3, note="pixels per patch side (SSIM needs at least 3)"),
+    "mapping.joint_poses": Bool(), "mapping.pose_lr": positive,
 }
 
 RULES: dict[str, Rule] = {
