@@ -83,6 +83,8 @@ EVALUATE = [
      ["mapper.loss.sem_moves_surface=maybe: must be true or false"]),
     (["task=semslam", "mapper.mapping.joint_poses=often"], ["mapper.mapping.joint_poses=often: must be true or false"]),
     (["task=semslam", "mapper.mapping.pose_lr=0"], ["mapper.mapping.pose_lr=0"]),
+    (["task=semslam_ablation", "task.seeds=[0,one]"], ["task.seeds=[0, one]: must be a list", "each an integer"]),
+    (["task=semslam_ablation", "task.seeds=[]"], ["task.seeds=[]"]),
     (["map.max_depth=${data.nope}"], ["map.max_depth=${data.nope}: cannot be resolved"]),
     # settings that must be given
     (["task=segmentation"], ["ckpt_path must be set", "task=segmentation"]),

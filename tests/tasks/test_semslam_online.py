@@ -230,6 +230,33 @@ def test_ablation_two_rows_per_table(synthetic, tmp_path):
     assert "standard deviation" in text and (tmp_path / "report.html").is_file()
 
 
+def test_ablation_over_seeds_gives_each_seeds_run_and_their_mean(synthetic, tmp_path):
+    """task.seeds: a row runs once per seed, each the run `task=semslam seed=N` makes, and shows the means and ranges."""
+    run = ["task.frames=6", "labels=gt_noisy", "labels.noise=salt_pepper", "labels.level=0.3"]
+    result = run_main("evaluate.py", ["task=semslam_ablation", *SMALL, *run, "task.tables=[fusion]", "task.rows=1",
+                                      "task.seeds=[0,1]", f"output_dir={tmp_path / 'ablation'}"])
+    assert result.code == 0, result.stderr[-3000:]
+    report = json.loads((tmp_path / "ablation" / "report.json").read_text())
+    assert report["seeds"] == [0, 1]
+    (row,) = report["rows"]
+    assert [r["seed"] for r in row["per_seed"]] == [0, 1]
+    single = run_main("evaluate.py", ["task=semslam", *SMALL, *run, "seed=1", "mapper.fusion=concat",
+                                      f"output_dir={tmp_path / 'one'}"])
+    assert single.code == 0, single.stderr[-3000:]
+    alone = json.loads((tmp_path / "one" / "report.json").read_text())
+    for key in ("miou", "input_miou", "ate_rmse", "depth_l1"):
+        assert row["per_seed"][1][key] == pytest.approx(alone[key], rel=1e-6), key
+        values = [r[key] for r in row["per_seed"]]
+        assert row[key] == pytest.approx(sum(values) / 2) and row["spread"][key] == [min(values), max(values)]
+    # the seeds draw their own fields, pixels and label noise
+    assert row["per_seed"][0]["ate_rmse"] != row["per_seed"][1]["ate_rmse"]
+    assert row["per_seed"][0]["input_miou"] != row["per_seed"][1]["input_miou"]
+    text = (tmp_path / "ablation" / "report.md").read_text()
+    assert "once per seed (0, 1)" in text
+    low, high = (100 * v for v in row["spread"]["ate_rmse"])
+    assert f"({low:.2f}-{high:.2f})" in text
+
+
 def test_bad_input_is_one_line(synthetic, tmp_path):
     short = run_main("evaluate.py", ["task=semslam", *SMALL, "task.frames=2", f"output_dir={tmp_path / 'short'}"])
     assert_user_error(short, "2 frames", "mapper.mapping.window=3")

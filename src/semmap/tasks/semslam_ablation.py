@@ -3,16 +3,18 @@ each row a full online run on one scene, in DIR/report.json (`rows`), report.md 
 
 from __future__ import annotations
 
+import copy
 import logging
+import math
 from dataclasses import replace
 from pathlib import Path
 
 from hydra.utils import instantiate
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 from tqdm.auto import tqdm
 
 from semmap.errors import ConfigError
-from semmap.evaluation.report import html_page, html_paragraph, html_table, markdown_table, num, pct
+from semmap.evaluation.report import html_page, html_paragraph, html_table, markdown_table, num
 from semmap.labels.ground_truth import NoisyGroundTruthLabels
 from semmap.tasks.semslam_online import ate_of, figures_of, run_online, scene_frames, scores_of, settings_from
 from semmap.utils.io import read_text, write_json_atomic, write_text_atomic
@@ -126,6 +128,10 @@ def markdown(report: dict) -> str:
              "against the dataset's poses. The paper's columns are its Replica and ScanNet figures, on other data "
              "and a GPU: context, not a target. Gaussian noise levels are standard deviations (labels.level); the "
              "paper calls its level a variance. Rows that would repeat a run with the same settings show that run.", ""]
+    seeds = report.get("seeds", [])
+    if len(seeds) > 1:
+        lines += [f"Each row ran once per seed ({', '.join(map(str, seeds))}): the figures are the means over the "
+                  "seeds, with the lowest and highest in brackets; `per_seed` in report.json holds each run.", ""]
     for table in dict.fromkeys(r["table"] for r in report["rows"]):
         rows = [r for r in report["rows"] if r["table"] == table]
         headers = ["row", "mIoU (%)", "input mIoU (%)", "ATE (cm)", "depth L1 (cm)", "fps",
@@ -137,11 +143,25 @@ def markdown(report: dict) -> str:
                 body.append([r["name"], f"skipped: {r['skipped']}", "", "", "", "", *paper_cells(p)])
                 continue
             name = r["name"] + (f" (the run of {r['same_run_as']})" if r.get("same_run_as") else "")
-            body.append([name, pct(r["miou"]), pct(r["input_miou"]),
-                         num(None if r["ate_rmse"] is None else 100 * r["ate_rmse"], 2), num(100 * r["depth_l1"], 2),
-                         num(r["fps"], 2), *paper_cells(p)])
+            body.append([name, *figure_cells(r), *paper_cells(p)])
         lines += [f"## {TITLES[table]}", "", markdown_table(headers, body), ""]
     return "\n".join(lines)
+
+
+def figure_cells(r: dict) -> list[str]:
+    """mIoU, input mIoU, ATE, depth L1 and fps of a row; with several seeds each mean with its range."""
+    spread = r.get("spread", {})
+
+    def cell(key: str, scale: float, digits: int) -> str:
+        value = r.get(key)
+        text = num(None if value is None else scale * value, digits)
+        if key in spread:
+            lo, hi = spread[key]
+            text += f" ({num(scale * lo, digits)}-{num(scale * hi, digits)})"
+        return text
+
+    return [cell("miou", 100, 1), cell("input_miou", 100, 1), cell("ate_rmse", 100, 2), cell("depth_l1", 100, 2),
+            cell("fps", 1, 2)]
 
 
 def paper_cells(p: dict) -> list[str]:
@@ -150,16 +170,55 @@ def paper_cells(p: dict) -> list[str]:
 
 def html(report: dict) -> str:
     blocks = [html_paragraph("Each row is a whole online run; the paper's columns are context on other data.")]
+    if len(report.get("seeds", [])) > 1:
+        blocks.append(html_paragraph(f"Means over seeds {', '.join(map(str, report['seeds']))}, the range in brackets."))
     for table in dict.fromkeys(r["table"] for r in report["rows"]):
         rows = [r for r in report["rows"] if r["table"] == table]
         body = [[r["name"], *(["skipped", "", "", ""] if r.get("skipped") else
-                               [pct(r["miou"]), num(None if r["ate_rmse"] is None else 100 * r["ate_rmse"], 2),
-                                num(100 * r["depth_l1"], 2), num(r["fps"], 2)]), *paper_cells(r.get("paper", {}))]
+                               [c for i, c in enumerate(figure_cells(r)) if i != 1]), *paper_cells(r.get("paper", {}))]
                 for r in rows]
         blocks.append(html_table(["row", "mIoU (%)", "ATE (cm)", "depth L1 (cm)", "fps", "paper Replica mIoU",
                                   "paper Replica ATE", "paper ScanNet mIoU", "paper ScanNet ATE"], body,
                                  caption=TITLES[table]))
     return html_page(f"Sem-SLAM ablations on {report['scene']}", blocks)
+
+
+def with_seed(cfg: DictConfig, seed: int) -> DictConfig:
+    """The run's config with `seed` (the field's initial weights, the pixels drawn, and the label noise that
+    follows `seed`): the run `task=semslam seed=N` makes."""
+    seeded = copy.deepcopy(cfg)
+    with open_dict(seeded):
+        seeded.seed = seed
+        # the run's config comes resolved: label seeds that followed `seed` (labels.seed: ${seed}) follow it here
+        for key in ("labels.seed", "labels.source.seed"):
+            value = OmegaConf.select(cfg, key)
+            if value is not None and value == cfg.seed:
+                OmegaConf.update(seeded, key, seed)
+    return seeded
+
+
+def run_row(cfg: DictConfig, plan: dict, frames, indices: list[int], progress: bool, desc: str) -> dict:
+    """One whole online run with the row's settings -> its FIGURES."""
+    source = label_source_for(cfg, plan)
+    outcome = run_online(cfg, frames, indices, source, weights=plan.get("weights"), fusion=plan.get("fusion"),
+                         progress=progress, desc=desc)
+    figures = figures_of(outcome, scores_of(outcome, cfg.mapper, False))
+    comparison, _ = ate_of(outcome, str(cfg.task.align))
+    return {**{k: figures[k] for k in FIGURES if k != "ate_rmse"},
+            "ate_rmse": None if comparison is None else comparison.report["ate_rmse"]}
+
+
+def over_seeds(runs: list[dict]) -> dict:
+    """Each figure's mean over the seeds' runs (None where a run has none), and its range as `spread`."""
+    out, spread = {}, {}
+    for k in FIGURES:
+        values = [r[k] for r in runs]
+        if any(v is None or not math.isfinite(v) for v in values):
+            out[k] = None if any(v is None for v in values) else math.nan
+            continue
+        out[k] = sum(values) / len(values)
+        spread[k] = [min(values), max(values)]
+    return {**out, "spread": spread}
 
 
 def run(cfg: DictConfig, output_dir: Path) -> dict:
@@ -170,25 +229,28 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
         probe.check()
     has_features = getattr(probe, "features", False) is True
     plans = row_plans(cfg, has_features)
+    seeds = None if cfg.task.get("seeds") is None else [int(s) for s in cfg.task.seeds]
     report = {"task": "semslam_ablation", "scene": scene, "data": cfg.data.name, "labels": cfg.labels.name,
-              "poses": cfg.poses.name, "frames": len(indices), "noise_level": "standard deviation", "rows": []}
+              "poses": cfg.poses.name, "frames": len(indices), "noise_level": "standard deviation",
+              "seeds": seeds or [int(cfg.seed or 0)], "rows": []}
     done: dict[tuple, dict] = {}  # run_key -> the row that ran it
-    for plan in tqdm(plans, desc="ablation rows", unit="run", disable=not progress):
+    for plan in tqdm(plans, desc="ablation rows", unit="row", disable=not progress):
         row = {"table": plan["table"], "name": plan["name"], "paper": PAPER.get((plan["table"], plan["name"]), {})}
         key = run_key(cfg, plan, has_features)
+        desc = f"{plan['table']}: {plan['name']}"
         if plan.get("skip"):
             row["skipped"] = plan["skip"]
         elif key in done:
             first = done[key]
-            row.update({k: first[k] for k in FIGURES}, same_run_as=f"{first['table']}: {first['name']}")
+            row.update({k: first[k] for k in (*FIGURES, "spread", "per_seed") if k in first},
+                       same_run_as=f"{first['table']}: {first['name']}")
+        elif seeds is None:
+            row.update(run_row(cfg, plan, frames, indices, progress, desc))
+            done[key] = row
         else:
-            source = label_source_for(cfg, plan)
-            outcome = run_online(cfg, frames, indices, source, weights=plan.get("weights"), fusion=plan.get("fusion"),
-                                 progress=progress, desc=f"{plan['table']}: {plan['name']}")
-            figures = figures_of(outcome, scores_of(outcome, cfg.mapper, False))
-            comparison, _ = ate_of(outcome, str(cfg.task.align))
-            row.update({k: figures[k] for k in FIGURES if k != "ate_rmse"},
-                       ate_rmse=None if comparison is None else comparison.report["ate_rmse"])
+            runs = [{"seed": seed, **run_row(with_seed(cfg, seed), plan, frames, indices, progress,
+                                             f"{desc}, seed {seed}")} for seed in seeds]
+            row.update(over_seeds(runs), per_seed=runs)
             done[key] = row
         report["rows"].append(row)
         write_json_atomic(output_dir / "report.json", report)  # each finished row is kept if a later one fails
