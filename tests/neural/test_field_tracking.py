@@ -2,6 +2,7 @@
 fitted with ground-truth poses; a guess far off is reported as a failure, not kept; the pose algebra is exact."""
 
 import math
+from dataclasses import replace
 
 import pytest
 import torch
@@ -363,7 +364,7 @@ def test_joint_mapping_moves_a_planted_pose_error_towards_the_truth(field_and_vi
                       TrackingSettings(optimizer="gauss_newton"), seed=2)
     frames = [0, 4, 8]
     planted = views[8].T_wc @ offset([0.015, -0.01, 0.01], 1.0)
-    window = [views[0], views[4], FieldView(**{**views[8].__dict__, "T_wc": planted})]
+    window = [views[0], views[4], replace(views[8], T_wc=planted)]
     slam.records = [FrameRecord(i, views[i].name, (planted if i == 8 else views[i].T_wc).clone()) for i in range(9)]
     slam.map(window, 40, "test", 8, frames)
     before_m, before_deg = pose_change(planted, views[8].T_wc)

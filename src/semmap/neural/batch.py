@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 from torch import Tensor
@@ -74,3 +74,10 @@ def sample_patches(views: list[FieldView], patches: int, size: int, generator: t
     cat = [torch.cat([p[i] for p in parts]) for i in range(7)]
     features = torch.cat([p[7] for p in parts]) if parts[0][7] is not None else None
     return RayBatch(*cat, features=features, patch=size, view=torch.cat([p[8] for p in parts]))
+
+
+def in_world(batch: RayBatch, poses: Tensor) -> RayBatch:
+    """A batch drawn in its views' camera frames with each ray moved to the world by its view's pose, poses (V,4,4)
+    (differentiable in the poses; one view: poses (1,4,4))."""
+    T = poses[batch.view]
+    return replace(batch, origins=T[:, :3, 3], dirs=(T[:, :3, :3] @ batch.dirs[:, :, None])[:, :, 0])

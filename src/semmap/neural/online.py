@@ -12,7 +12,7 @@ from kornia.geometry.liegroup import Se3
 from torch import Tensor
 
 from semmap.errors import SemmapError
-from semmap.neural.batch import FieldView, RayBatch, sample_patches
+from semmap.neural.batch import FieldView, in_world, sample_patches
 from semmap.neural.field import SemanticField
 from semmap.neural.losses import LossWeights
 from semmap.neural.optimise import Sampling, make_optimizer, step_losses
@@ -233,10 +233,3 @@ class OnlineSLAM:
             if f in where:
                 self.keyframes[where[f]] = replace(self.keyframes[where[f]], T_wc=self.records[f].T_wc)
 
-
-def in_world(batch: RayBatch, poses: Tensor) -> RayBatch:
-    """A batch drawn in the views' camera frames, its rays moved to the world by each ray's view pose (V,4,4)
-    (differentiable in the poses)."""
-    T = poses[batch.view]
-    dirs = (T[:, :3, :3] @ batch.dirs[:, :, None])[:, :, 0]
-    return replace(batch, origins=T[:, :3, 3], dirs=dirs)

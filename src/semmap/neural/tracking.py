@@ -11,7 +11,7 @@ from kornia.geometry.liegroup import Se3
 from torch import Tensor
 
 from semmap.geometry.se3 import invert, rotation_angle
-from semmap.neural.batch import FieldView, RayBatch, sample_patches
+from semmap.neural.batch import FieldView, RayBatch, in_world, sample_patches
 from semmap.neural.field import SemanticField
 from semmap.neural.gauss_newton import prior_precision, se3_update, track_gauss_newton
 from semmap.neural.losses import LossWeights
@@ -142,8 +142,8 @@ def camera_batch(view: FieldView, patches: int, size: int, generator: torch.Gene
 
 
 def posed(batch: RayBatch, T_wc: Tensor) -> RayBatch:
-    """A camera-frame batch with its rays moved to the world by T_wc (4,4) (differentiable in T_wc)."""
-    return replace(batch, origins=T_wc[:3, 3].expand_as(batch.dirs), dirs=batch.dirs @ T_wc[:3, :3].T)
+    """A camera-frame batch of one view with its rays moved to the world by T_wc (4,4) (differentiable in T_wc)."""
+    return in_world(batch, T_wc[None])
 
 
 @dataclass
