@@ -69,6 +69,28 @@ def test_a_planted_offset_is_recovered(field_and_views, frame, optimizer):
     assert after_deg < 0.5 * before_deg, (before_deg, after_deg)
 
 
+@pytest.mark.parametrize("frame", [3, 10])
+def test_a_planted_offset_is_recovered_with_the_last_frame_as_reference(field_and_views, frame):
+    """frame_rgb at the default's weight, on the fitted field with the frame before, at its true pose, as a second
+    colour reference: the offset is still recovered. At 80x60 a pixel is 2-3 cm of the wall and the frames are 3 cm
+    and up to 9 degrees apart, so the term is coarse here and leaves the pose a few millimetres further off than
+    the field alone; at the loop's 160x120 it lowers the ATE (README)."""
+    from semmap.neural.photometric import ReferenceFrame
+
+    field, views = field_and_views
+    view, last = views[frame], views[frame - 1]
+    guess = view.T_wc @ offset([0.03, -0.02, 0.01], 2.0)
+    before_m, before_deg = pose_change(guess, view.T_wc)
+    settings = TrackingSettings(optimizer="gauss_newton", iterations=10, pixels=1500, frame_rgb=3.0)
+    reference = ReferenceFrame(last.rgb, last.depth, last.K, last.T_wc)
+    result = track_view(field, view, guess, settings, LossWeights(), SAMPLING, torch.Generator().manual_seed(1),
+                        reference)
+    after_m, after_deg = pose_change(result.T_wc, view.T_wc)
+    assert not result.failed, result.reason
+    assert after_m < 0.3 * before_m, (before_m, after_m)  # 3.7 cm -> 0.9-1.0 cm (frame 10, the field alone: 0.5)
+    assert after_deg < 0.2 * before_deg, (before_deg, after_deg)  # 2 degrees -> 0.24-0.3
+
+
 def test_the_gauss_newton_gradient_is_the_surface_losss_gradient_in_the_pose(field_and_views):
     """g of the reweighted system is the gradient of surface_loss in the pose update (central differences of the
     field against autograd through it), so the solver's signs and frames are those of the loss it reports."""
@@ -351,6 +373,14 @@ def test_the_orb_guess_brings_its_motion_prior_unless_one_is_given():
     assert (given.prior_translation, given.prior_rotation_deg) == (0.0, 2.0)
 
 
+def test_the_gauss_newton_tracker_brings_the_last_frames_colour_unless_told():
+    assert TrackingSettings(optimizer="gauss_newton", frame_rgb=None).frame_rgb == 3.0
+    assert TrackingSettings(optimizer="adam", frame_rgb=None).frame_rgb == 0.0  # Adam has no such term
+    assert TrackingSettings(optimizer="gauss_newton", frame_rgb=0.5).frame_rgb == 0.5
+    with pytest.raises(ValueError, match="needs optimizer 'gauss_newton'"):
+        TrackingSettings(optimizer="adam", frame_rgb=1.0)
+
+
 @pytest.mark.parametrize("joint", [True, False])
 def test_joint_mapping_moves_a_planted_pose_error_towards_the_truth(field_and_views, joint):
     """mapping.joint_poses: mapping a window whose newest pose is planted 2 cm / 1 degree off the truth moves that
@@ -378,3 +408,88 @@ def test_joint_mapping_moves_a_planted_pose_error_towards_the_truth(field_and_vi
     else:
         assert torch.equal(slam.records[8].T_wc, planted) and torch.equal(slam.records[4].T_wc, views[4].T_wc)
 
+
+
+def textured(world):
+    """A plane's colour with detail along both x and y, sharper than any CPU field holds."""
+    shade = 0.5 + 0.2 * torch.sin(9.0 * world[:, 0]) + 0.2 * torch.cos(11.0 * world[:, 1])
+    return shade[:, None].expand(-1, 3).contiguous()
+
+
+def plane_frame(T_wc, width=80, height=60, focal=70.0):
+    """The plane z = 1 seen from T_wc (4,4, a pure translation): rgb (3,H,W), depth (H,W), K (3,3)."""
+    K = torch.tensor([[focal, 0, (width - 1) / 2], [0, focal, (height - 1) / 2], [0, 0, 1.0]])
+    v, u = torch.meshgrid(torch.arange(height, dtype=torch.float32), torch.arange(width, dtype=torch.float32),
+                          indexing="ij")
+    z = torch.full_like(u, 1.0 - float(T_wc[2, 3]))
+    camera = torch.stack([(u - K[0, 2]) / focal * z, (v - K[1, 2]) / focal * z, z], dim=-1).reshape(-1, 3)
+    rgb = textured(camera + T_wc[:3, 3]).T.reshape(3, height, width)
+    return rgb, z, K
+
+
+def test_the_last_frames_colour_fixes_what_the_fields_depth_leaves_free():
+    """The field knows only the plane's depth (no colour term): it fixes z and the tilts, and x, y and the roll
+    stay where the guess put them. The last frame's sharp image of the textured plane (frame_rgb) fixes them too,
+    to a millimetre; a point the last frame does not see, or sees hidden, gives no colour."""
+    from semmap.neural.gauss_newton import track_gauss_newton
+    from semmap.neural.photometric import ReferenceFrame
+    from semmap.neural.tracking import SurfacePoints
+
+    T_true, T_last = torch.eye(4), torch.eye(4)
+    T_true[:3, 3] = torch.tensor([0.1, -0.05, 0.2])
+    T_last[:3, 3] = torch.tensor([0.08, -0.04, 0.19])
+    rgb, depth, K = plane_frame(T_true)
+    pick = torch.arange(0, depth.numel(), 7)
+    v, u = pick // depth.shape[1], pick % depth.shape[1]
+    z = depth[v, u]
+    points = torch.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], dim=1)
+    n = points.shape[0]
+    obs = SurfacePoints(points, rgb[:, v, u].T, torch.zeros(n, dtype=torch.int64), torch.zeros(n, dtype=torch.bool))
+    reference = ReferenceFrame(*plane_frame(T_last), T_last)
+    guess = T_true @ offset([0.012, -0.01, 0.008], 0.0)
+    weights = LossWeights(rgb=0.0, sem=0.0, depth=1.0)
+    T, _ = track_gauss_newton(PlaneField(), obs, guess, weights, 12, step=0.005)
+    free = (invert(T_true) @ T)[:3, 3]
+    assert abs(float(free[2])) < 5e-4 and abs(float(free[0]) - 0.012) < 1e-4 and abs(float(free[1]) + 0.01) < 1e-4
+    T, _ = track_gauss_newton(PlaneField(), obs, guess, weights, 12, step=0.005, reference=reference,
+                              reference_weight=1.0)
+    fixed = invert(T_true) @ T
+    assert fixed[:3, 3].abs().max() < 1e-3, fixed
+    assert pose_change(T, T_true)[1] < 0.05
+
+    world = torch.tensor([[0.1, -0.05, 1.0], [0.1, -0.05, 0.9], [3.0, 0.0, 1.0], [0.1, -0.05, 0.1]])
+    colour, seen = reference.sample(world)
+    assert seen.tolist() == [True, False, False, False]  # on the plane; 10 cm off it; outside the image; behind
+    assert torch.allclose(colour[0], textured(world[:1])[0], atol=0.02)
+
+
+@pytest.mark.parametrize("frame_rgb", [0.0, 1.0])
+def test_the_reference_is_the_last_frame_that_did_not_fail_at_its_pose(monkeypatch, frame_rgb):
+    """frame_rgb > 0: each frame is tracked against the last good frame's own image at that frame's pose (a failed
+    frame's image is not one: its pose is only the guess); 0: no reference is built into the tracking."""
+    import semmap.neural.online as online_module
+    from semmap.neural.tracking import TrackResult
+
+    given = []
+
+    def fake_track(field, view, T_guess, settings, weights, sampling, generator, reference):
+        given.append(reference)
+        T = T_guess.clone()
+        T[0, 3] += 0.01 * len(given)
+        return TrackResult(T, len(given) == 2, "planted", 1.0, 1.0, 0.0, 0.0)
+
+    monkeypatch.setattr(online_module, "track_view", fake_track)
+    slam = OnlineSLAM(SemanticField([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], 3, channels=2), Sampling(), LossWeights(),
+                      MappingSettings(first_iterations=0, iterations=0),
+                      TrackingSettings(optimizer="gauss_newton", frame_rgb=frame_rgb))
+    K = torch.tensor([[8.0, 0, 4], [0, 8.0, 4], [0, 0, 1]])
+    views = [FieldView(torch.full((3, 8, 8), i / 4), torch.ones(8, 8), torch.full((3, 8, 8), 1 / 3),
+                       torch.ones(8, 8, dtype=bool), K, torch.eye(4)) for i in range(4)]
+    records = [slam.step(views[0], offset([0.3, 0.0, 0.0], 5.0))] + [slam.step(v) for v in views[1:]]
+    assert [r.failed for r in records] == [False, False, True, False]
+    if frame_rgb == 0:
+        assert given == [None] * 3
+        return
+    # frame 1 is tracked against frame 0, frame 2 against frame 1, and frame 3 (after frame 2 failed) against frame 1
+    for reference, source in zip(given, (0, 1, 1)):
+        assert torch.equal(reference.rgb, views[source].rgb) and torch.equal(reference.T_wc, records[source].T_wc)

@@ -21,6 +21,7 @@ from kornia.geometry.liegroup import Se3, So3
 from torch import Tensor
 
 from semmap.geometry.se3 import invert
+from semmap.neural.photometric import ReferenceFrame
 
 OFFSETS = torch.tensor([[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]],
                        dtype=torch.float32)  # the point, then its neighbours along +-x, +-y, +-z
@@ -50,11 +51,14 @@ def huber(r: Tensor, delta: float) -> Tensor:
 
 
 @torch.no_grad()
-def linearise(field, obs, T_wc: Tensor, weights, step: float, delta: float = 0.1) -> Linearised:
+def linearise(field, obs, T_wc: Tensor, weights, step: float, delta: float = 0.1,
+              reference: ReferenceFrame | None = None, reference_weight: float = 0.0) -> Linearised:
     """The tracking cost at T_wc and its reweighted Gauss-Newton system. obs: SurfacePoints (camera frame); weights:
     LossWeights (already scaled for tracking); step: metres of the central differences. The cost is surface_loss's
     with its L1 terms made Huber within `delta` (truncations for the signed distance, colour units for colour): L1
-    alone makes Gauss-Newton converge slowly; delta -> 0 gives surface_loss exactly."""
+    alone makes Gauss-Newton converge slowly; delta -> 0 gives surface_loss exactly. With a `reference` frame and
+    a positive `reference_weight`, the Huber colour error to that frame's pixels where it sees the points (their
+    mean) is added: the frame's sharp image where the field's colour is blurred."""
     points = obs.points
     N = points.shape[0]
     world = points @ T_wc[:3, :3].T + T_wc[:3, 3]
@@ -86,6 +90,16 @@ def linearise(field, obs, T_wc: Tensor, weights, step: float, delta: float = 0.1
         cost = cost + weights.sem * ce[labelled].sum() / count
         r = (2 * ce.clamp_min(0)).sqrt().clamp_min(1e-6)  # CE = r^2 / 2: a Gauss-Newton residual
         blocks.append((r, ce_grad / r[..., None], weights.sem / count * labelled[:, None].to(r)))
+    if reference is not None and reference_weight > 0:
+        colour, visible = reference.sample(queries)
+        seen = visible.reshape(N, 7).all(dim=1)  # (N,): the point and its six neighbours
+        count = int(seen.sum())
+        if count > 0:
+            values, gradient = split(colour)
+            error = values - obs.rgb
+            cost = cost + reference_weight * huber(error[seen], delta).mean()
+            irls = reference_weight / (3 * count) / error.abs().clamp_min(delta) * seen[:, None].to(error)
+            blocks.append((error, gradient, irls))
     H = torch.zeros(6, 6, dtype=torch.float64)
     g = torch.zeros(6, dtype=torch.float64)
     for r, spatial, w in blocks:
@@ -139,13 +153,15 @@ def limited(xi: Tensor, max_translation: float, max_rotation: float) -> Tensor:
 @torch.no_grad()  # kornia's Se3 holds its rotation as a Parameter: a pose built outside no_grad carries a graph
 def track_gauss_newton(field, obs, T_guess: Tensor, weights, iterations: int, step: float = 0.01,
                        damping: float = 1e-3, precision: Tensor | None = None, max_translation: float = 0.02,
-                       max_rotation_deg: float = 1.0) -> tuple[Tensor, int]:
+                       max_rotation_deg: float = 1.0, reference: ReferenceFrame | None = None,
+                       reference_weight: float = 0.0) -> tuple[Tensor, int]:
     """Levenberg-Marquardt from T_guess (4,4): each iteration queries the field once at a candidate pose (the step
     limited to max_translation metres and max_rotation_deg degrees), keeps it when the cost (with the motion prior
-    of `precision` (6,), see with_prior) fell and relaxes the damping, or raises the damping tenfold.
+    of `precision` (6,), see with_prior) fell and relaxes the damping, or raises the damping tenfold. reference,
+    reference_weight: the last frame's colour term (see linearise).
     -> (pose (4,4), accepted steps)."""
     def system_at(T: Tensor) -> Linearised:
-        system = linearise(field, obs, T, weights, step)
+        system = linearise(field, obs, T, weights, step, reference=reference, reference_weight=reference_weight)
         return system if precision is None else with_prior(system, T, T_guess, precision)
 
     T = T_guess.clone()

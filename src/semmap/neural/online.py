@@ -16,6 +16,7 @@ from semmap.neural.batch import FieldView, in_world, sample_patches
 from semmap.neural.field import SemanticField
 from semmap.neural.losses import LossWeights
 from semmap.neural.optimise import Sampling, make_optimizer, step_losses
+from semmap.neural.photometric import ReferenceFrame
 from semmap.neural.tracking import TrackingSettings, TrackResult, constant_velocity, pose_change, track_view
 
 SELECTIONS = ("recent", "random")
@@ -105,6 +106,7 @@ class OnlineSLAM:
         self.generator = torch.Generator().manual_seed(self.seed)
         self._since_map = 0
         self._map_sampling = replace(self.sampling, stratified=self.mapping.stratified, surface=self.mapping.surface)
+        self._reference: ReferenceFrame | None = None  # the last frame that did not fail, at its pose
 
     def guess(self) -> Tensor:
         """The constant-velocity guess of the next pose: the mean motion per frame over the last
@@ -135,8 +137,9 @@ class OnlineSLAM:
             started = time.perf_counter()
             guess = self.guess() if motion is None else self.records[-1].T_wc @ motion.to(torch.float32)
             try:
+                reference = self._reference if self.tracking.frame_rgb > 0 else None
                 result: TrackResult = track_view(self.field, view, guess, self.tracking, self.weights,
-                                                 self.sampling, self.generator)
+                                                 self.sampling, self.generator, reference)
             except FloatingPointError as error:
                 raise FieldDiverged(f"frame {view.name} (index {index}): {error}") from None
             record.track_seconds = time.perf_counter() - started
@@ -174,6 +177,8 @@ class OnlineSLAM:
         if record.keyframe:
             self.keyframes.append(posed_view)
             self.keyframe_indices.append(index)
+        if not record.failed:
+            self._reference = ReferenceFrame(view.rgb, view.depth, view.K, record.T_wc)
         return record
 
     def agrees_with_motion(self, T_tracked: Tensor, guess: Tensor, motion: Tensor | None) -> bool:

@@ -16,6 +16,7 @@ from semmap.neural.field import SemanticField
 from semmap.neural.gauss_newton import prior_precision, se3_update, track_gauss_newton
 from semmap.neural.losses import LossWeights
 from semmap.neural.optimise import Sampling, step_losses
+from semmap.neural.photometric import ReferenceFrame
 from semmap.utils.probabilities import predicted_labels
 
 
@@ -25,6 +26,9 @@ GUESSES = ("constant_velocity", "orb")
 # The motion prior (metres, degrees) that an ORB guess needs: without it Gauss-Newton moves the good guess to a wrong
 # minimum where the map is thin (scene0001_00: 9.9 cm ATE without, 0.6 cm with)
 ORB_PRIOR = (0.01, 0.5)
+# The weight of the last frame's colour term that the Gauss-Newton tracker takes when none is given (the 60-frame
+# synthetic room, six seeds: ATE 2.64 -> 1.81 cm with labels=gt; README)
+FRAME_RGB = 3.0
 
 
 @dataclass(frozen=True)
@@ -48,8 +52,9 @@ class TrackingSettings:
     guess 'orb': the caller gives each frame's motion from an ORB front end (tasks/semslam_online.py), and the guess
     is the last pose moved by it (constant velocity where the front end has none); a frame over the loss-growth
     limit is then kept when its tracked pose lies within `agree_translation` metres and `agree_rotation_deg` degrees
-    of that guess (0: never). The defaults here are SNI-SLAM's where it gives one; configs/mapper/default.yaml holds
-    ours for the CPU."""
+    of that guess (0: never). frame_rgb (gauss_newton only): the weight of a colour term against the last good
+    frame's own image (photometric.ReferenceFrame; 0: off; None: FRAME_RGB with gauss_newton, else 0). The defaults here are SNI-SLAM's where it gives one;
+    configs/mapper/default.yaml holds ours for the CPU."""
 
     mode: str = "surface"
     optimizer: str = "adam"
@@ -73,6 +78,7 @@ class TrackingSettings:
     gradient_step: float = 0.01
     prior_translation: float | None = 0.0
     prior_rotation_deg: float | None = 0.0
+    frame_rgb: float | None = 0.0
     guess: str = "constant_velocity"
     agree_translation: float = 0.0
     agree_rotation_deg: float = 0.0
@@ -80,6 +86,10 @@ class TrackingSettings:
     def __post_init__(self):
         if self.guess not in GUESSES:
             raise ValueError(f"tracking guess must be one of {', '.join(GUESSES)}, got {self.guess!r}")
+        if self.frame_rgb is None:
+            object.__setattr__(self, "frame_rgb", FRAME_RGB if self.optimizer == "gauss_newton" else 0.0)
+        if self.frame_rgb > 0 and self.optimizer != "gauss_newton":
+            raise ValueError("tracking frame_rgb (the last frame's colour term) needs optimizer 'gauss_newton'")
         for name, orb_value in zip(("prior_translation", "prior_rotation_deg"), ORB_PRIOR):
             if getattr(self, name) is None:  # frozen: set as the constructor would
                 object.__setattr__(self, name, orb_value if self.guess == "orb" else 0.0)
@@ -215,8 +225,10 @@ def adam_track(loss_at, T_guess: Tensor, settings: TrackingSettings) -> Tensor:
 
 
 def track_view(field: SemanticField, view: FieldView, T_guess: Tensor, settings: TrackingSettings,
-               weights: LossWeights, sampling: Sampling, generator: torch.Generator | None = None) -> TrackResult:
-    """Fit the pose of `view` (its own T_wc is not read) starting from T_guess (4,4), the field frozen.
+               weights: LossWeights, sampling: Sampling, generator: torch.Generator | None = None,
+               reference: ReferenceFrame | None = None) -> TrackResult:
+    """Fit the pose of `view` (its own T_wc is not read) starting from T_guess (4,4), the field frozen; reference:
+    the last tracked frame, whose colour optimizer gauss_newton also matches with weight settings.frame_rgb.
 
     Raises FloatingPointError when the loss is not finite (the caller names the frame)."""
     if settings.mode not in MODES:
@@ -258,7 +270,9 @@ def track_view(field: SemanticField, view: FieldView, T_guess: Tensor, settings:
             raise FloatingPointError("the tracking loss at the pose guess is not finite")
         if settings.optimizer == "gauss_newton":
             T, _ = track_gauss_newton(field, obs, T_guess, weights, settings.iterations, settings.gradient_step,
-                                      precision=prior_precision(settings.prior_translation, settings.prior_rotation_deg))
+                                      precision=prior_precision(settings.prior_translation, settings.prior_rotation_deg),
+                                      reference=reference,
+                                      reference_weight=settings.frame_rgb)
         else:
             T = adam_track(loss_at, T_guess, settings)
         with torch.no_grad():

@@ -34,6 +34,7 @@ from semmap.neural.losses import LossWeights
 from semmap.neural.online import FrameRecord, MappingSettings, OnlineSLAM
 from semmap.neural.optimise import Sampling
 from semmap.neural.tracking import TrackingSettings
+from semmap.tasks.setting_checks import check_tracker
 from semmap.types import RGBDFrame, Trajectory
 
 log = logging.getLogger(__name__)
@@ -83,10 +84,7 @@ def online_bounds(m: DictConfig, first: FieldView, T_first: torch.Tensor) -> tup
 
 def settings_from(m: DictConfig) -> tuple[Sampling, LossWeights, TrackingSettings, MappingSettings]:
     plain = lambda node: OmegaConf.to_container(node, resolve=True)  # noqa: E731
-    if m.tracking.optimizer == "gauss_newton" and m.tracking.mode != "surface":
-        raise ConfigError(f"mapper.tracking.mode={m.tracking.mode}: the Gauss-Newton tracker works on surface points "
-                          "(mode=surface); with mode=render give mapper.tracking.optimizer=adam "
-                          "(and mapper.tracking.iterations=30)")
+    check_tracker(OmegaConf.create({"mapper": {"tracking": m.tracking}}))  # also checked before the run starts
     return (Sampling(**plain(m.sampling)), LossWeights(**plain(m.weights), **plain(m.loss)),
             TrackingSettings(**plain(m.tracking)), MappingSettings(**plain(m.mapping)))
 

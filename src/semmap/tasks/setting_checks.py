@@ -149,6 +149,21 @@ def check_render_samples(cfg: DictConfig) -> None:
                           "them at least 1")
 
 
+def check_tracker(cfg: DictConfig) -> None:
+    """mapper.tracking: the Gauss-Newton tracker works on surface points, and the last frame's colour term is its."""
+    tracking = OmegaConf.select(cfg, "mapper.tracking")
+    if tracking is None or not {"optimizer", "mode", "frame_rgb"} <= set(tracking):
+        return
+    if tracking.optimizer == "gauss_newton" and tracking.mode != "surface":
+        raise ConfigError(f"mapper.tracking.mode={tracking.mode}: the Gauss-Newton tracker works on surface points "
+                          "(mode=surface); with mode=render give mapper.tracking.optimizer=adam "
+                          "(and mapper.tracking.iterations=30)")
+    if tracking.frame_rgb is not None and tracking.frame_rgb > 0 and tracking.optimizer != "gauss_newton":
+        raise ConfigError(f"mapper.tracking.frame_rgb={tracking.frame_rgb}: the last frame's colour term is part of "
+                          "the Gauss-Newton tracker (mapper.tracking.optimizer=gauss_newton); with "
+                          f"optimizer={tracking.optimizer} give mapper.tracking.frame_rgb=0")
+
+
 def check_names(cfg: DictConfig) -> None:
     names, paths = OmegaConf.select(cfg, "task.names"), cfg.get("ckpt_paths")
     if cfg.task.get("name") == "compare_models" and names is not None and len(names) != len(paths or []):
@@ -181,7 +196,8 @@ def check_maps(cfg: DictConfig) -> None:
 
 
 CHECKS: list[Callable[[DictConfig], None]] = [check_training, check_occupancy, check_extractor, check_field_scales,
-                                              check_render_samples, check_names, check_maps, check_output_dir]
+                                              check_render_samples, check_tracker, check_names, check_maps,
+                                              check_output_dir]
 
 
 def check_settings(cfg: DictConfig) -> None:
