@@ -11,16 +11,21 @@ from pathlib import Path
 
 import torch
 
+from semmap.utils.allocator import keep_freed_memory
+
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
+ALLOCATOR = False
 
 
 def machine() -> dict:
     return {"platform": platform.platform(), "processor": platform.processor(), "torch": torch.__version__,
-            "threads": torch.get_num_threads(), "cuda": torch.cuda.is_available()}
+            "threads": torch.get_num_threads(), "cuda": torch.cuda.is_available(), "allocator_tuned": ALLOCATOR}
 
 
 def main(argv: list[str]) -> int:
+    global ALLOCATOR
+    ALLOCATOR = keep_freed_memory()  # as evaluate.py and train.py run
     names = argv or sorted(p.stem[len("bench_"):] for p in HERE.glob("bench_*.py"))
     RESULTS.mkdir(exist_ok=True)
     for name in names:
