@@ -103,10 +103,12 @@ class SemanticField(nn.Module):
         out["sdf"] = out["sdf"] * self.truncation
         return out
 
-    def densities(self, sdf_m: Tensor) -> tuple[Tensor, Tensor]:
-        """Geometric and semantic densities of signed distances in metres (any shape)."""
-        d = sdf_m / self.sdf_unit
-        return sdf_density(d, self.alpha_geo), sdf_density(d, self.alpha_sem)
+    def densities(self, sdf_m: Tensor, sem_sdf_m: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """Geometric and semantic densities of signed distances in metres (any shape); the semantic one of
+        sem_sdf_m where given (the same distances detached, say)."""
+        sem_sdf_m = sdf_m if sem_sdf_m is None else sem_sdf_m
+        geometric = sdf_density(sdf_m / self.sdf_unit, self.alpha_geo)
+        return geometric, sdf_density(sem_sdf_m / self.sdf_unit, self.alpha_sem)
 
     def param_groups(self) -> dict[str, list[nn.Parameter]]:
         """'grids' (the feature planes or volumes) and 'networks' (everything else), for their own rates."""
@@ -126,9 +128,7 @@ def render_rays(field: SemanticField, origins: Tensor, dirs: Tensor, t: Tensor,
     points = (origins[:, None, :] + t[..., None] * dirs[:, None, :]).reshape(-1, 3)
     out = field(points)
     sdf = out["sdf"].reshape(R, S)
-    sigma_geo, sigma_sem = field.densities(sdf)
-    if not sem_moves_surface:
-        _, sigma_sem = field.densities(sdf.detach())
+    sigma_geo, sigma_sem = field.densities(sdf, sdf if sem_moves_surface else sdf.detach())
     w_geo, w_sem = render_weights(sigma_geo), render_weights(sigma_sem)
     result = {"rgb": composite(w_geo, out["rgb"].reshape(R, S, 3)), "depth": composite(w_geo, t),
               "sem": composite(w_sem, torch.softmax(out["sem"], dim=-1).reshape(R, S, -1)),
