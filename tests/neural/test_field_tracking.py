@@ -81,14 +81,14 @@ def test_a_planted_offset_is_recovered_with_the_last_frame_as_reference(field_an
     view, last = views[frame], views[frame - 1]
     guess = view.T_wc @ offset([0.03, -0.02, 0.01], 2.0)
     before_m, before_deg = pose_change(guess, view.T_wc)
-    settings = TrackingSettings(optimizer="gauss_newton", iterations=10, pixels=1500, frame_rgb=3.0)
+    settings = TrackingSettings(optimizer="gauss_newton", iterations=10, pixels=1500, frame_rgb=10.0)
     reference = ReferenceFrame(last.rgb, last.depth, last.K, last.T_wc)
     result = track_view(field, view, guess, settings, LossWeights(), SAMPLING, torch.Generator().manual_seed(1),
                         reference)
     after_m, after_deg = pose_change(result.T_wc, view.T_wc)
     assert not result.failed, result.reason
-    assert after_m < 0.3 * before_m, (before_m, after_m)  # 3.7 cm -> 0.9-1.0 cm (frame 10, the field alone: 0.5)
-    assert after_deg < 0.2 * before_deg, (before_deg, after_deg)  # 2 degrees -> 0.24-0.3
+    assert after_m < 0.35 * before_m, (before_m, after_m)  # 3.7 cm -> 0.8-1.1 cm (frame 10, the field alone: 0.5)
+    assert after_deg < 0.2 * before_deg, (before_deg, after_deg)  # 2 degrees -> 0.21-0.27
 
 
 def test_the_gauss_newton_gradient_is_the_surface_losss_gradient_in_the_pose(field_and_views):
@@ -374,7 +374,7 @@ def test_the_orb_guess_brings_its_motion_prior_unless_one_is_given():
 
 
 def test_the_gauss_newton_tracker_brings_the_last_frames_colour_unless_told():
-    assert TrackingSettings(optimizer="gauss_newton", frame_rgb=None).frame_rgb == 3.0
+    assert TrackingSettings(optimizer="gauss_newton", frame_rgb=None).frame_rgb == 10.0
     assert TrackingSettings(optimizer="adam", frame_rgb=None).frame_rgb == 0.0  # Adam has no such term
     assert TrackingSettings(optimizer="gauss_newton", frame_rgb=0.5).frame_rgb == 0.5
     with pytest.raises(ValueError, match="needs optimizer 'gauss_newton'"):

@@ -27,8 +27,8 @@ GUESSES = ("constant_velocity", "orb")
 # minimum where the map is thin (scene0001_00: 9.9 cm ATE without, 0.6 cm with)
 ORB_PRIOR = (0.01, 0.5)
 # The weight of the last frame's colour term that the Gauss-Newton tracker takes when none is given (the 60-frame
-# synthetic room, six seeds: ATE 2.64 -> 1.81 cm with labels=gt; README)
-FRAME_RGB = 3.0
+# synthetic room, six seeds, constant velocity: mean ATE 2.64 cm without it, 1.81 with 3, lower still with 10; README)
+FRAME_RGB = 10.0
 
 
 @dataclass(frozen=True)

@@ -107,7 +107,7 @@ MAPPER = {
     "tracking.optimizer": choice("adam", "gauss_newton"), "tracking.gradient_step": positive,
     "tracking.prior_translation": number(0, null=True, note="null: 1 cm with guess=orb, else none"),
     "tracking.prior_rotation_deg": number(0, null=True, note="null: 0.5 degrees with guess=orb, else none"),
-    "tracking.frame_rgb": number(0, null=True, note="null: 3 with optimizer=gauss_newton, else none"),
+    "tracking.frame_rgb": number(0, null=True, note="null: 10 with optimizer=gauss_newton, else none"),
     "tracking.pixels": count, "tracking.patches": count,
     "tracking.patch_size": integer(3, note="pixels per patch side (SSIM needs at least 3)"),
     "tracking.lr_translation": positive, "tracking.lr_rotation": positive, "tracking.stratified": integer(0),
