@@ -98,8 +98,8 @@ tracking:                # poses=semslam: each new frame's pose, the field froze
   frame_rgb: null         # ours: gauss_newton also matches each point's colour to the last good frame's pixels (its
                          # image is sharp where the field's colour is blurred; DVO-SLAM's direct alignment); the weight
                          # beside the depth term's 1.0 (mapper.weights.depth x depth_scale); 0: off; null: 10 with
-                         # optimizer gauss_newton, 0 with adam (the room, 6 seeds, constant velocity: mean ATE 2.64 cm
-                         # without it, 1.81 with 3, and lower with 10; README)
+                         # optimizer gauss_newton, 0 with adam (the room, 6 seeds, constant velocity: mean ATE 2.64 ->
+                         # 1.64 cm with labels=gt, 2.86 -> 1.71 with salt-and-pepper 0.3; 7-Scenes 1.60 -> 0.95)
   guess: constant_velocity # constant_velocity (SNI-SLAM) | orb (ours: our ORB front end's (settings: poses.orb) motion on the
                          # full-size frames, ~30 ms a frame, moves the last pose; constant velocity where ORB has none)
   max_loss_growth: 1.5   # ours: ... or its loss is over 1.5x the median of the last ten tracked frames (the map is lost)

@@ -27,7 +27,7 @@ GUESSES = ("constant_velocity", "orb")
 # minimum where the map is thin (scene0001_00: 9.9 cm ATE without, 0.6 cm with)
 ORB_PRIOR = (0.01, 0.5)
 # The weight of the last frame's colour term that the Gauss-Newton tracker takes when none is given (the 60-frame
-# synthetic room, six seeds, constant velocity: mean ATE 2.64 cm without it, 1.81 with 3, lower still with 10; README)
+# synthetic room, six seeds, constant velocity, labels=gt: mean ATE 2.64 cm without it, 1.81 with 3, 1.64 with 10)
 FRAME_RGB = 10.0
 
 
@@ -53,8 +53,8 @@ class TrackingSettings:
     is the last pose moved by it (constant velocity where the front end has none); a frame over the loss-growth
     limit is then kept when its tracked pose lies within `agree_translation` metres and `agree_rotation_deg` degrees
     of that guess (0: never). frame_rgb (gauss_newton only): the weight of a colour term against the last good
-    frame's own image (photometric.ReferenceFrame; 0: off; None: FRAME_RGB with gauss_newton, else 0). The defaults here are SNI-SLAM's where it gives one;
-    configs/mapper/default.yaml holds ours for the CPU."""
+    frame's own image (photometric.ReferenceFrame; 0: off; None: FRAME_RGB with gauss_newton, else 0). The defaults
+    here are SNI-SLAM's where it gives one; configs/mapper/default.yaml holds ours for the CPU."""
 
     mode: str = "surface"
     optimizer: str = "adam"
