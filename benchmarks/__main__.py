@@ -15,17 +15,15 @@ from semmap.utils.allocator import keep_freed_memory
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
-ALLOCATOR = False
 
 
-def machine() -> dict:
+def machine(allocator_tuned: bool) -> dict:
     return {"platform": platform.platform(), "processor": platform.processor(), "torch": torch.__version__,
-            "threads": torch.get_num_threads(), "cuda": torch.cuda.is_available(), "allocator_tuned": ALLOCATOR}
+            "threads": torch.get_num_threads(), "cuda": torch.cuda.is_available(), "allocator_tuned": allocator_tuned}
 
 
 def main(argv: list[str]) -> int:
-    global ALLOCATOR
-    ALLOCATOR = keep_freed_memory()  # as evaluate.py and train.py run
+    allocator_tuned = keep_freed_memory()  # as evaluate.py and train.py run
     names = argv or sorted(p.stem[len("bench_"):] for p in HERE.glob("bench_*.py"))
     RESULTS.mkdir(exist_ok=True)
     for name in names:
@@ -33,7 +31,8 @@ def main(argv: list[str]) -> int:
         print(f"== {name}", flush=True)
         start = time.perf_counter()
         result = module.run()
-        result = {"benchmark": name, "machine": machine(), "seconds": round(time.perf_counter() - start, 1), **result}
+        result = {"benchmark": name, "machine": machine(allocator_tuned),
+                  "seconds": round(time.perf_counter() - start, 1), **result}
         path = RESULTS / f"{name}.json"
         tmp = path.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(result, indent=2) + "\n")

@@ -34,7 +34,6 @@ from semmap.neural.losses import LossWeights
 from semmap.neural.online import FrameRecord, MappingSettings, OnlineSLAM
 from semmap.neural.optimise import Sampling
 from semmap.neural.tracking import TrackingSettings
-from semmap.tasks.setting_checks import check_tracker
 from semmap.types import RGBDFrame, Trajectory
 
 log = logging.getLogger(__name__)
@@ -84,7 +83,6 @@ def online_bounds(m: DictConfig, first: FieldView, T_first: torch.Tensor) -> tup
 
 def settings_from(m: DictConfig) -> tuple[Sampling, LossWeights, TrackingSettings, MappingSettings]:
     plain = lambda node: OmegaConf.to_container(node, resolve=True)  # noqa: E731
-    check_tracker(OmegaConf.create({"mapper": {"tracking": m.tracking}}))  # also checked before the run starts
     return (Sampling(**plain(m.sampling)), LossWeights(**plain(m.weights), **plain(m.loss)),
             TrackingSettings(**plain(m.tracking)), MappingSettings(**plain(m.mapping)))
 
