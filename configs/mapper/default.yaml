@@ -97,14 +97,17 @@ tracking:                # poses=semslam: each new frame's pose, the field froze
   prior_rotation_deg: null # null: 1 cm and 0.5 degrees with guess=orb, which needs it, and none with constant_velocity)
   frame_rgb: null         # ours: gauss_newton also matches each point's colour to the last good frame's pixels (its
                          # image is sharp where the field's colour is blurred; DVO-SLAM's direct alignment); the weight
-                         # beside the depth term's 1.0 (mapper.weights.depth x depth_scale); 0: off; null: 10 with
+                         # beside the depth term's 1.0 (mapper.weights.depth x depth_scale); 0: off; null: 30 with
                          # optimizer gauss_newton, 0 with adam (the room, 6 seeds, constant velocity: mean ATE 2.64 ->
-                         # 1.64 cm with labels=gt, 2.86 -> 1.71 with salt-and-pepper 0.3; 7-Scenes 1.60 -> 0.95)
+                         # 1.50 cm with labels=gt, 2.86 -> 1.50 with salt-and-pepper 0.3; 7-Scenes 1.60 -> 0.67)
   guess: constant_velocity # constant_velocity (SNI-SLAM) | orb (ours: our ORB front end's (settings: poses.orb) motion on the
                          # full-size frames, ~30 ms a frame, moves the last pose; constant velocity where ORB has none)
-  max_loss_growth: 1.5   # ours: ... or its loss is over 1.5x the median of the last ten tracked frames (the map is lost)
-  agree_translation: 0.02 # ours: with guess=orb, a frame over max_loss_growth is kept when its tracked pose is within
-  agree_rotation_deg: 1.0 # 2 cm / 1 degree of ORB's guess (two trackers agree: the view met thin map, the track holds)
+  max_loss_growth: null  # ours: a number n: ... or its loss is over n times the median of the last ten tracked frames
+                         # ("the map is lost"); null: off. With 1.5 (the old default) the fast turns of scene0001_00
+                         # were lost: frames turning onto unmapped space failed at good poses and went unmapped (16 cm
+                         # ATE, 8 failures; off: 1.5 cm, 0 failures); the room's seed 3 was lost at frame_rgb 30
+  agree_translation: 0.02 # ours: with guess=orb and max_loss_growth set, a frame over it is kept when its pose lies
+  agree_rotation_deg: 1.0 # within 2 cm / 1 degree of ORB's guess (two trackers agree: the view met thin map)
 mapping:
   first_iterations: 100  # ours (SNI-SLAM: 1000 on the first frame)
   iterations: 12         # ours (SNI-SLAM: 15); the Gauss-Newton tracker left time for 12 instead of 8 at ~1 frame/s

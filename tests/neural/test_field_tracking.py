@@ -195,13 +195,34 @@ def test_a_loss_over_the_recent_median_fails_and_the_reference_follows_the_view(
 
     monkeypatch.setattr(online_module, "track_view", fake_track)
     slam = OnlineSLAM(SemanticField([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], 3, channels=2), Sampling(), LossWeights(),
-                      MappingSettings(first_iterations=0, iterations=0), TrackingSettings())
+                      MappingSettings(first_iterations=0, iterations=0), TrackingSettings(max_loss_growth=1.5))
     view = FieldView(torch.rand(3, 8, 8), torch.ones(8, 8), torch.full((3, 8, 8), 1 / 3), torch.ones(8, 8, dtype=bool),
                      torch.tensor([[8.0, 0, 4], [0, 8.0, 4], [0, 0, 1]]), torch.eye(4))
     slam.step(view, torch.eye(4))
     records = [slam.step(view) for _ in range(11)]
     assert [r.failed for r in records] == [False] * 3 + [True] * 4 + [False] * 4
     assert "the map is lost" in records[3].reason
+
+
+def test_without_a_growth_limit_a_rising_loss_fails_no_frame(monkeypatch):
+    """max_loss_growth None (the default): the same doubled loss fails no frame, and every frame is tracked."""
+    import semmap.neural.online as online_module
+    from semmap.neural.tracking import TrackResult
+
+    losses = iter([1.0] * 3 + [2.0] * 8)
+
+    def fake_track(field, view, T_guess, *args):
+        return TrackResult(T_guess.clone(), False, "", 3.0, next(losses), 0.0, 0.0)
+
+    monkeypatch.setattr(online_module, "track_view", fake_track)
+    slam = OnlineSLAM(SemanticField([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], 3, channels=2), Sampling(), LossWeights(),
+                      MappingSettings(first_iterations=0, iterations=0), TrackingSettings())
+    view = FieldView(torch.rand(3, 8, 8), torch.ones(8, 8), torch.full((3, 8, 8), 1 / 3), torch.ones(8, 8, dtype=bool),
+                     torch.tensor([[8.0, 0, 4], [0, 8.0, 4], [0, 0, 1]]), torch.eye(4))
+    slam.step(view, torch.eye(4))
+    records = [slam.step(view) for _ in range(11)]
+    assert TrackingSettings().max_loss_growth is None
+    assert not any(r.failed for r in records) and all(r.tracked for r in records)
 
 
 def test_points_outside_the_box_are_left_out_and_a_view_beyond_it_fails(field_and_views):
@@ -338,7 +359,8 @@ def test_a_loss_over_the_limit_is_kept_where_the_motion_tracker_agrees(monkeypat
     monkeypatch.setattr(online_module, "track_view", fake_track)
     slam = OnlineSLAM(SemanticField([0.0, 0.0, 0.0], [1.0, 1.0, 1.0], 3, channels=2), Sampling(), LossWeights(),
                       MappingSettings(first_iterations=0, iterations=0),
-                      TrackingSettings(guess="orb", agree_translation=0.02, agree_rotation_deg=1.0))
+                      TrackingSettings(guess="orb", max_loss_growth=1.5, agree_translation=0.02,
+                                       agree_rotation_deg=1.0))
     view = FieldView(torch.rand(3, 8, 8), torch.ones(8, 8), torch.full((3, 8, 8), 1 / 3), torch.ones(8, 8, dtype=bool),
                      torch.tensor([[8.0, 0, 4], [0, 8.0, 4], [0, 0, 1]]), torch.eye(4))
     slam.step(view, torch.eye(4))
@@ -374,7 +396,7 @@ def test_the_orb_guess_brings_its_motion_prior_unless_one_is_given():
 
 
 def test_the_gauss_newton_tracker_brings_the_last_frames_colour_unless_told():
-    assert TrackingSettings(optimizer="gauss_newton", frame_rgb=None).frame_rgb == 10.0
+    assert TrackingSettings(optimizer="gauss_newton", frame_rgb=None).frame_rgb == 30.0
     assert TrackingSettings(optimizer="adam", frame_rgb=None).frame_rgb == 0.0  # Adam has no such term
     assert TrackingSettings(optimizer="gauss_newton", frame_rgb=0.5).frame_rgb == 0.5
     with pytest.raises(ValueError, match="needs optimizer 'gauss_newton'"):

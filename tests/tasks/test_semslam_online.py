@@ -149,7 +149,8 @@ def test_real_seven_scenes_frames_without_labels(tmp_path):
     assert math.isfinite(report["depth_l1"])
     # guess=orb brings its motion prior (mapper.tracking.prior_* null), and the report gives it as resolved
     assert (report["tracking"]["prior_translation"], report["tracking"]["prior_rotation_deg"]) == (0.01, 0.5)
-    assert report["tracking"]["frame_rgb"] == 10.0  # null: the Gauss-Newton tracker's own weight
+    assert report["tracking"]["frame_rgb"] == 30.0  # null: the Gauss-Newton tracker's own weight
+    assert report["tracking"]["max_loss_growth"] is None  # the loss-growth rule is off by default
 
 
 def test_the_orb_guess_gives_real_frames_their_motion(seven_scenes, tmp_path):

@@ -85,8 +85,9 @@ class OnlineSLAM:
     """The state of one online run over a sequence; `step(view, T_given, heldout)` processes the next frame.
 
     tracking None: every frame needs a given pose (poses=gt|file: mapping only). The first frame always needs one.
-    A tracked frame also fails when its loss exceeds tracking.max_loss_growth times the median of the last ten tracked
-    frames' (the tracker has lost the map: the loss still drops from its guess, but to a worse fit than before).
+    With tracking.max_loss_growth set, a tracked frame also fails when its loss exceeds that times the median of the
+    last ten tracked frames' (the tracker has lost the map: the loss still drops from its guess, but to a worse fit
+    than before).
     """
 
     field: SemanticField
@@ -149,9 +150,9 @@ class OnlineSLAM:
             # raises the loss of well-tracked frames too, and a reference of good frames alone would fail every
             # frame after it (unmapped, so the new space is never mapped)
             recent = [r.track_loss for r in self.records if r.tracked and math.isfinite(r.track_loss)][-10:]
-            if not record.failed and len(recent) >= 3:
+            growth = self.tracking.max_loss_growth
+            if growth is not None and not record.failed and len(recent) >= 3:
                 typical = float(torch.tensor(recent).median())
-                growth = self.tracking.max_loss_growth
                 if result.loss_tracked > growth * typical and not self.agrees_with_motion(result.T_wc, guess, motion):
                     record.T_wc, record.failed = guess, True
                     record.reason = (f"the tracked loss {result.loss_tracked:.4f} is over {growth:g}x "

@@ -27,8 +27,9 @@ GUESSES = ("constant_velocity", "orb")
 # minimum where the map is thin (scene0001_00: 9.9 cm ATE without, 0.6 cm with)
 ORB_PRIOR = (0.01, 0.5)
 # The weight of the last frame's colour term that the Gauss-Newton tracker takes when none is given (the 60-frame
-# synthetic room, six seeds, constant velocity, labels=gt: mean ATE 2.64 cm without it, 1.81 with 3, 1.64 with 10)
-FRAME_RGB = 10.0
+# synthetic room, six seeds, constant velocity, labels=gt: mean ATE 2.64 cm without it, 1.64 with 10, 1.50 with 30
+# and no loss-growth rule; 100 was worse on the salt-and-pepper seeds)
+FRAME_RGB = 30.0
 
 
 @dataclass(frozen=True)
@@ -40,7 +41,7 @@ class TrackingSettings:
     signed distance should be 0, its colour and class the pixel's), one field query per pixel instead of one per
     sample. The frame fails when the loss rises above `max_loss_ratio` times its value at the guess, or when the
     pose moves more than `max_translation` metres or `max_rotation_deg` degrees from the guess (the online loop
-    also fails a frame whose loss exceeds `max_loss_growth` times the median of its recent good frames). The loss
+    also fails a frame whose loss exceeds `max_loss_growth` times the median of its recent frames; None: never). The loss
     weights are the mapping's times `rgb_scale`, `sem_scale` and `depth_scale`: the CPU-sized field's colour and
     class boundaries are blurred by a centimetre or two, and at mapping weights they pull the pose off the truth.
     Observed points outside the field's box are left out; a frame with fewer than `min_inside` of its points inside
@@ -72,7 +73,7 @@ class TrackingSettings:
     sem_scale: float = 0.25
     depth_scale: float = 2.5
     max_loss_ratio: float = 1.05
-    max_loss_growth: float = 1.5
+    max_loss_growth: float | None = None
     max_translation: float = 0.1
     max_rotation_deg: float = 10.0
     gradient_step: float = 0.01
