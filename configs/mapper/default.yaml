@@ -104,8 +104,9 @@ tracking:                # poses=semslam: each new frame's pose, the field froze
                          # full-size frames, ~30 ms a frame, moves the last pose; constant velocity where ORB has none)
   max_loss_growth: null  # ours: a number n: ... or its loss is over n times the median of the last ten tracked frames
                          # ("the map is lost"); null: off. With 1.5 (the old default) the fast turns of scene0001_00
-                         # were lost: frames turning onto unmapped space failed at good poses and went unmapped (16 cm
-                         # ATE, 8 failures; off: 1.5 cm, 0 failures); the room's seed 3 was lost at frame_rgb 30
+                         # were lost: frames turning onto unmapped space failed at good poses and went unmapped
+                         # (frame_rgb 10: 16.4 cm ATE, 8 failures; off, at 30: 1.53 cm, none); at frame_rgb 30 it also
+                         # lost the room's seed 3 (51 cm; off: 1.27 cm)
   agree_translation: 0.02 # ours: with guess=orb and max_loss_growth set, a frame over it is kept when its pose lies
   agree_rotation_deg: 1.0 # within 2 cm / 1 degree of ORB's guess (two trackers agree: the view met thin map)
 mapping:

@@ -41,8 +41,8 @@ class TrackingSettings:
     signed distance should be 0, its colour and class the pixel's), one field query per pixel instead of one per
     sample. The frame fails when the loss rises above `max_loss_ratio` times its value at the guess, or when the
     pose moves more than `max_translation` metres or `max_rotation_deg` degrees from the guess (the online loop
-    also fails a frame whose loss exceeds `max_loss_growth` times the median of its recent frames; None: never). The loss
-    weights are the mapping's times `rgb_scale`, `sem_scale` and `depth_scale`: the CPU-sized field's colour and
+    also fails a frame whose loss exceeds `max_loss_growth` times the median of its recent frames; None: never). The
+    loss weights are the mapping's times `rgb_scale`, `sem_scale` and `depth_scale`: the CPU-sized field's colour and
     class boundaries are blurred by a centimetre or two, and at mapping weights they pull the pose off the truth.
     Observed points outside the field's box are left out; a frame with fewer than `min_inside` of its points inside
     fails. The online loop's guess is the mean motion per frame over the last `velocity_window` good frames (1: the last
