@@ -71,24 +71,25 @@ def test_a_planted_offset_is_recovered(field_and_views, frame, optimizer):
 
 @pytest.mark.parametrize("frame", [3, 10])
 def test_a_planted_offset_is_recovered_with_the_last_frame_as_reference(field_and_views, frame):
-    """frame_rgb at the default's weight, on the fitted field with the frame before, at its true pose, as a second
-    colour reference: the offset is still recovered. At 80x60 a pixel is 2-3 cm of the wall and the frames are 3 cm
+    """frame_rgb at the default weight (FRAME_RGB), on the fitted field with the frame before, at its true pose, as a
+    second colour reference: the offset is still recovered. At 80x60 a pixel is 2-3 cm of the wall and the frames are 3 cm
     and up to 9 degrees apart, so the term is coarse here and leaves the pose a few millimetres further off than
     the field alone; at the loop's 160x120 it lowers the ATE (README)."""
     from semmap.neural.photometric import ReferenceFrame
+    from semmap.neural.tracking import FRAME_RGB
 
     field, views = field_and_views
     view, last = views[frame], views[frame - 1]
     guess = view.T_wc @ offset([0.03, -0.02, 0.01], 2.0)
     before_m, before_deg = pose_change(guess, view.T_wc)
-    settings = TrackingSettings(optimizer="gauss_newton", iterations=10, pixels=1500, frame_rgb=10.0)
+    settings = TrackingSettings(optimizer="gauss_newton", iterations=10, pixels=1500, frame_rgb=FRAME_RGB)
     reference = ReferenceFrame(last.rgb, last.depth, last.K, last.T_wc)
     result = track_view(field, view, guess, settings, LossWeights(), SAMPLING, torch.Generator().manual_seed(1),
                         reference)
     after_m, after_deg = pose_change(result.T_wc, view.T_wc)
     assert not result.failed, result.reason
-    assert after_m < 0.35 * before_m, (before_m, after_m)  # 3.7 cm -> 0.8-1.1 cm (frame 10, the field alone: 0.5)
-    assert after_deg < 0.2 * before_deg, (before_deg, after_deg)  # 2 degrees -> 0.21-0.27
+    assert after_m < 0.35 * before_m, (before_m, after_m)  # 3.7 cm -> 0.75-0.99 cm (frame 10, the field alone: 0.5)
+    assert after_deg < 0.2 * before_deg, (before_deg, after_deg)  # 2 degrees -> 0.19-0.22
 
 
 def test_the_gauss_newton_gradient_is_the_surface_losss_gradient_in_the_pose(field_and_views):
