@@ -146,12 +146,13 @@ class OnlineSLAM:
             record.track_seconds = time.perf_counter() - started
             record.T_wc, record.tracked, record.failed, record.reason = result.T_wc, True, result.failed, result.reason
             record.track_loss = result.loss_tracked
-            # the reference is the last ten tracked frames, failed ones included: a view turning onto unmapped space
-            # raises the loss of well-tracked frames too, and a reference of good frames alone would fail every
-            # frame after it (unmapped, so the new space is never mapped)
-            recent = [r.track_loss for r in self.records if r.tracked and math.isfinite(r.track_loss)][-10:]
+            # the growth rule's median is over the last ten tracked frames, failed ones included: a view turning
+            # onto unmapped space raises the loss of well-tracked frames too, and a median of good frames alone would
+            # fail every frame after it (unmapped, so the new space is never mapped)
             growth = self.tracking.max_loss_growth
-            if growth is not None and not record.failed and len(recent) >= 3:
+            recent = ([] if growth is None or record.failed else
+                      [r.track_loss for r in self.records if r.tracked and math.isfinite(r.track_loss)][-10:])
+            if len(recent) >= 3:
                 typical = float(torch.tensor(recent).median())
                 if result.loss_tracked > growth * typical and not self.agrees_with_motion(result.T_wc, guess, motion):
                     record.T_wc, record.failed = guess, True

@@ -28,7 +28,7 @@ GUESSES = ("constant_velocity", "orb")
 ORB_PRIOR = (0.01, 0.5)
 # The weight of the last frame's colour term that the Gauss-Newton tracker takes when none is given (the 60-frame
 # synthetic room, six seeds, constant velocity, labels=gt: mean ATE 2.64 cm without it, 1.64 with 10, 1.50 with 30
-# and no loss-growth rule; 100 was worse on the salt-and-pepper seeds)
+# and no loss-growth rule; with 100 the salt-and-pepper seeds' mean was 1.58 and their worst 2.12 against 1.83)
 FRAME_RGB = 30.0
 
 
