@@ -256,3 +256,29 @@ def test_a_cuda_device_is_allowed_where_the_machine_has_one(monkeypatch):
         "device=cuda:1: must be cpu, or cuda[:N] on a machine with a CUDA GPU (this machine has 1)"
     monkeypatch.setattr(setting_rules, "_cuda_count", lambda: 0)
     assert not settings.device.allows("cuda") and settings.crf_device.allows("auto")
+
+
+@pytest.mark.parametrize("task", ["semslam", "semslam_ablation"])
+def test_the_online_sem_slam_tasks_refuse_a_cuda_device_on_a_gpu_machine(monkeypatch, task):
+    from semmap.tasks import setting_rules
+
+    monkeypatch.setattr(setting_rules, "_cuda_count", lambda: 1)  # the device rule passes, as on a GPU machine
+    overrides = [f"task={task}", "poses=semslam", "device=cuda"]
+    with pytest.raises(ConfigError, match=f"device=cuda: task={task} runs on the CPU only .* give device=cpu"):
+        check_settings(compose_with("evaluate", overrides))
+    check_settings(compose_with("evaluate", [f"task={task}", "poses=semslam", "device=cpu"]))
+
+
+def test_the_sem_slam_map_refuses_to_fit_itself_on_a_cuda_device(monkeypatch, tmp_path):
+    from semmap.tasks import setting_rules
+
+    monkeypatch.setattr(setting_rules, "_cuda_count", lambda: 1)
+    maps = ["task=maps", "map.methods=[single_view,semslam]"]
+    with pytest.raises(ConfigError, match=r"map.builders.semslam.device=cuda: without map.semslam.ckpt_path .* "
+                                          r"give map.builders.semslam.device=cpu"):
+        check_settings(compose_with("evaluate", [*maps, "device=cuda"]))
+    check_settings(compose_with("evaluate", [*maps, "device=cuda", "map.builders.semslam.device=cpu"]))
+    ckpt = tmp_path / "field.ckpt"
+    ckpt.write_bytes(b"")
+    check_settings(compose_with("evaluate", [*maps, "device=cuda", f"map.semslam.ckpt_path={ckpt}"]))
+    check_settings(compose_with("evaluate", ["task=maps", "map.methods=[single_view]", "device=cuda"]))

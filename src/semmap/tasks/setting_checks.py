@@ -164,6 +164,28 @@ def check_tracker(cfg: DictConfig) -> None:
                           f"optimizer={tracking.optimizer} give mapper.tracking.frame_rgb=0")
 
 
+ONLINE_TASKS = ("semslam", "semslam_ablation")  # the online Sem-SLAM loop keeps its tensors on the CPU
+
+
+def check_online_device(cfg: DictConfig) -> None:
+    """task=semslam and task=semslam_ablation run on the CPU, and so does the Sem-SLAM map's own fit in task=maps:
+    a CUDA device is refused there, not silently left unused or failing half-way."""
+    device = str(cfg.get("device") or "cpu")
+    if cfg.task.get("name") in ONLINE_TASKS and device != "cpu":
+        raise ConfigError(f"device={device}: task={cfg.task.name} runs on the CPU only (the online loop's tracking, "
+                          "mapping and scoring keep their tensors there); give device=cpu")
+    methods = OmegaConf.select(cfg, "map.methods", default=None) or []
+    if cfg.task.get("name") != "maps" or "semslam" not in methods:
+        return
+    builder = OmegaConf.select(cfg, "map.builders.semslam", default=None)
+    if builder is None or builder.get("ckpt_path") or str(builder.get("device") or "cpu") == "cpu":
+        return
+    raise ConfigError(f"map.builders.semslam.device={builder.device}: without map.semslam.ckpt_path the Sem-SLAM map "
+                      "fits itself to the observations, which runs on the CPU only; give "
+                      "map.builders.semslam.device=cpu (the other maps keep their device), or a trained field as "
+                      "map.semslam.ckpt_path")
+
+
 def check_names(cfg: DictConfig) -> None:
     names, paths = OmegaConf.select(cfg, "task.names"), cfg.get("ckpt_paths")
     if cfg.task.get("name") == "compare_models" and names is not None and len(names) != len(paths or []):
@@ -196,8 +218,8 @@ def check_maps(cfg: DictConfig) -> None:
 
 
 CHECKS: list[Callable[[DictConfig], None]] = [check_training, check_occupancy, check_extractor, check_field_scales,
-                                              check_render_samples, check_tracker, check_names, check_maps,
-                                              check_output_dir]
+                                              check_render_samples, check_tracker, check_online_device, check_names,
+                                              check_maps, check_output_dir]
 
 
 def check_settings(cfg: DictConfig) -> None:
