@@ -121,5 +121,5 @@ mapping:
   stratified: 16         # ours: samples per ray while mapping online (SNI-SLAM: 32; fitting uses mapper.sampling)
   surface: 8             # SNI-SLAM: near-surface samples
   joint_poses: false     # SNI-SLAM (joint_opt): the tracked poses of the mapped views move with the field (a bundle
-                         # adjustment over the window; the first frame stays put); off here, see the README
+                         # adjustment over the window; the first frame stays put); off here, see docs/semslam-measurements.md
   pose_lr: 0.001         # SNI-SLAM: Adam rate of those pose updates (metres and radians)
