@@ -54,6 +54,11 @@ loss:
                          # with weights of the detached SDF; room, 6 seeds, constant velocity: depth L1
                          # 2.92 -> 2.57 cm with labels=gt, 2.63 -> 2.55 cm with salt-and-pepper 0.3 at 1.8 points
                          # less mIoU there; ATE within the seeds' spread)
+  sem_trains_shared: true # whether the semantic loss trains the appearance, geometry and shape parts of the fused
+                         # feature its head reads (true: the paper's one loss over shared features) or only the
+                         # semantic part h_sem (false, ours). false on the room, 6 seeds, constant velocity: ATE 1.50
+                         # -> 1.31 cm with labels=gt (1.50 -> 1.50 with salt-and-pepper 0.3), mIoU 67.3 -> 58.7%
+                         # (65.3 -> 61.3%): the semantics need the shared features, so true stays
 patches: 8               # ours: 8 patches of 8x8 = 512 pixels per iteration (SNI-SLAM maps 4000 on a GPU)
 patch_size: 8            # ours: pixels per patch side (SSIM needs patches, not single pixels)
 grid_lr: 0.01            # ours: Adam rate of the feature planes

@@ -485,6 +485,47 @@ def test_semantics_can_be_kept_from_moving_the_surface():
     assert LossWeights().sem_moves_surface is True
 
 
+def test_the_semantic_head_can_train_only_its_own_part_of_the_fused_feature():
+    torch.manual_seed(0)
+    decoders = Decoders(24, 21, feature_dim=5, hidden=16)
+    g = torch.randn(40, 24, requires_grad=True)
+    shared, own = decoders(g), decoders(g, sem_own=6)
+    for key in ("sdf", "rgb", "sem", "feat"):
+        assert torch.allclose(shared[key], own[key], atol=1e-6)  # the same values either way
+    grads = {}
+    for name, out in (("shared", shared), ("own", own)):
+        g.grad = None
+        decoders.zero_grad(set_to_none=True)
+        out["sem"].logsumexp(dim=1).mean().backward(retain_graph=True)  # a semantic loss alone
+        grads[name] = (g.grad.clone(), decoders.sem[0].weight.grad.clone())
+    assert float(grads["shared"][0][:, 6:].abs().max()) > 0  # the paper's way: it trains every part of g
+    assert float(grads["own"][0][:, 6:].abs().max()) == 0.0  # ours: not the parts after the semantic one
+    assert torch.allclose(grads["own"][0][:, :6], grads["shared"][0][:, :6], atol=1e-6)
+    assert torch.allclose(grads["own"][1], grads["shared"][1], atol=1e-6)  # the head still learns to read all of g
+
+
+def test_a_semantic_loss_kept_to_its_own_features_leaves_the_geometry_untrained():
+    """With concatenation (no attention between types) the semantic loss then reaches no geometry, appearance or
+    shape parameter; the paper's way it reaches them all."""
+    torch.manual_seed(0)
+    field = small_field(fusion="concat")
+    R, S = 6, 16
+    origins = torch.full((R, 3), 0.1)
+    dirs = torch.nn.functional.normalize(torch.rand(R, 3) + 0.1, dim=1)
+    t = torch.linspace(0.05, 0.9, S).expand(R, S).clone()
+    reached = {}
+    for shared in (True, False):
+        field.zero_grad(set_to_none=True)
+        out = render_rays(field, origins, dirs, t, sem_moves_surface=False, sem_trains_shared=shared)
+        (-(out["sem"][:, 3].clamp_min(1e-6)).log().mean()).backward()
+        reached[shared] = {part: any(p.grad is not None and float(p.grad.abs().max()) > 0 for p in module.parameters())
+                           for part, module in (("geo", field.geo), ("rgb", field.rgb), ("shape", field.shape),
+                                                ("sem", field.sem))}
+    assert reached[True] == {"geo": True, "rgb": True, "shape": True, "sem": True}
+    assert reached[False] == {"geo": False, "rgb": False, "shape": False, "sem": True}
+    assert LossWeights().sem_trains_shared is True
+
+
 def test_two_token_attention_equals_the_softmax_form():
     """K = 2 (the default scales) takes the closed form; it gives what the general softmax over tokens gives, with
     the same gradients."""

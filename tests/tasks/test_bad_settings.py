@@ -81,6 +81,8 @@ EVALUATE = [
      ["mapper.sampling.surface=0 and mapper.sampling.render_stratified=0: a view would be rendered with no samples"]),
     (["task=semslam", "mapper.loss.sem_moves_surface=maybe"],
      ["mapper.loss.sem_moves_surface=maybe: must be true or false"]),
+    (["task=semslam", "mapper.loss.sem_trains_shared=sometimes"],
+     ["mapper.loss.sem_trains_shared=sometimes: must be true or false"]),
     (["task=semslam", "mapper.tracking.max_loss_growth=1"], ["mapper.tracking.max_loss_growth=1: must be"]),
     (["task=semslam", "mapper.mapping.joint_poses=often"], ["mapper.mapping.joint_poses=often: must be true or false"]),
     (["task=semslam", "mapper.mapping.pose_lr=0"], ["mapper.mapping.pose_lr=0"]),

@@ -95,11 +95,13 @@ class SemanticField(nn.Module):
         K = len(self.geo.scales)
         return tuple(torch.stack(features[j * K:(j + 1) * K], dim=1) for j in range(len(types)))
 
-    def forward(self, points_w: Tensor) -> dict[str, Tensor]:
+    def forward(self, points_w: Tensor, sem_trains_shared: bool = True) -> dict[str, Tensor]:
+        """sem_trains_shared False: a loss on the semantic logits trains only h_sem, the semantic part of the fused
+        feature g (and what h_sem is made from), not the appearance, geometry and shape parts the head also reads."""
         shape, fusion, decoders = self.networks
         geo, rgb, sem = self.grid_tokens(points_w)
         g = fusion(geo, rgb, sem, shape(normalise(points_w, self.lo, self.hi)))
-        out = decoders(g)
+        out = decoders(g, 0 if sem_trains_shared else self.fusion.sem_width)
         out["sdf"] = out["sdf"] * self.truncation
         return out
 
@@ -118,15 +120,16 @@ class SemanticField(nn.Module):
 
 
 def render_rays(field: SemanticField, origins: Tensor, dirs: Tensor, t: Tensor,
-                sem_moves_surface: bool = True) -> dict[str, Tensor]:
+                sem_moves_surface: bool = True, sem_trains_shared: bool = True) -> dict[str, Tensor]:
     """Render rays (R,3), (R,3) at sorted sample depths t (R,S) -> rgb (R,3), depth (R,) (as the paper: the
     weighted sum of sample depths), sem (R,C) rendered class probabilities, feat (R,F), opacity (R,) the sum of
     the geometric weights, opacity_sem (R,), and per sample sdf (R,S) metres and t. sem_moves_surface False
     renders the semantics with weights of the detached signed distance: a loss on them then reaches the signed
-    distance only through the features the heads share, not through the semantic density."""
+    distance only through the features the heads share, not through the semantic density. sem_trains_shared False
+    keeps it from those shared features too, but for h_sem (SemanticField.forward)."""
     R, S = t.shape
     points = (origins[:, None, :] + t[..., None] * dirs[:, None, :]).reshape(-1, 3)
-    out = field(points)
+    out = field(points) if sem_trains_shared else field(points, sem_trains_shared=False)
     sdf = out["sdf"].reshape(R, S)
     sigma_geo, sigma_sem = field.densities(sdf, sdf if sem_moves_surface else sdf.detach())
     w_geo, w_sem = render_weights(sigma_geo), render_weights(sigma_sem)

@@ -95,7 +95,8 @@ class ShapeFeatures(nn.Module):
 
 
 class Fusion(nn.Module):
-    """(geo, rgb, sem, shape) tokens, each (N,K,C) -> g (N, 4*K*C) = [h_sem; h_rgb; h_geo; h_shape] (`width`)."""
+    """(geo, rgb, sem, shape) tokens, each (N,K,C) -> g (N, 4*K*C) = [h_sem; h_rgb; h_geo; h_shape] (`width`);
+    h_sem is g's first `sem_width` columns."""
 
     def __init__(self, tokens: int, channels: int, mode: str = "cross_self"):
         super().__init__()
@@ -103,6 +104,7 @@ class Fusion(nn.Module):
             raise ValueError(f"fusion must be one of {', '.join(FUSIONS)}, got {mode!r}")
         self.mode = mode
         self.width = 4 * tokens * channels
+        self.sem_width = tokens * channels
         if mode == "cross_self":
             self.sa_sem, self.sa_geo, self.sa_shape = (SelfAttention(channels) for _ in range(3))
 

@@ -17,7 +17,9 @@ class LossWeights:
     Table 6 presets in configs/mapper/weights); ssim_rgb, ssim_sem the SSIM shares inside l_rgb and l_sem;
     ce_sem the weight of the cross-entropy inside l_sem; sdf the weight of the SDF and free-space terms (0: the
     paper's four terms alone); sem_moves_surface whether l_sem's gradient reaches the signed distance through the
-    semantic density (True, as the paper renders; see field.render_rays)."""
+    semantic density (True, as the paper renders; see field.render_rays); sem_trains_shared whether it trains the
+    appearance, geometry and shape parts of the fused feature the semantic head reads (True, as the paper's one
+    loss over shared features; False: only the semantic part h_sem)."""
 
     rgb: float = 0.3
     sem: float = 0.2
@@ -28,6 +30,7 @@ class LossWeights:
     ce_sem: float = 1.0
     sdf: float = 1.0
     sem_moves_surface: bool = True
+    sem_trains_shared: bool = True
 
 
 def as_patches(values: Tensor, size: int) -> Tensor:

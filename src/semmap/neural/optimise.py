@@ -43,7 +43,7 @@ def step_losses(field: SemanticField, batch: RayBatch, sampling: Sampling, weigh
                         labelled=batch.labelled & ~outside)
         keep = ~outside
     t = ray_samples(near, far, batch.depth, sampling.stratified, sampling.surface, sampling.band, generator)
-    rendered = render_rays(field, batch.origins, batch.dirs, t, weights.sem_moves_surface)
+    rendered = render_rays(field, batch.origins, batch.dirs, t, weights.sem_moves_surface, weights.sem_trains_shared)
     return loss_terms(rendered, batch, weights, field.truncation, keep)
 
 

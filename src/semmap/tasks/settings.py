@@ -94,7 +94,7 @@ MAPPER = {
     "sampling.coarse": integer(2), "sampling.near": positive, "sampling.render_stratified": integer(0),
     "weights.rgb": nonnegative, "weights.sem": nonnegative, "weights.depth": nonnegative, "weights.feat": nonnegative,
     "loss.ssim_rgb": fraction, "loss.ssim_sem": fraction, "loss.ce_sem": nonnegative, "loss.sdf": nonnegative,
-    "loss.sem_moves_surface": Bool(),
+    "loss.sem_moves_surface": Bool(), "loss.sem_trains_shared": Bool(),
     "patches": count, "patch_size": integer(3, note="pixels per patch side (SSIM needs at least 3)"),
     "grid_lr": positive, "network_lr": positive, "image_size": list_of(integer(8), length=2, kind="[H, W]"),
     "heldout_every": integer(2, note="every n-th posed frame is held out"),
