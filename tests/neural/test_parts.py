@@ -464,13 +464,18 @@ def test_render_rays_opacity():
         assert torch.allclose(out["sdf"], field(pts.reshape(-1, 3))["sdf"].reshape(R, S), atol=1e-6)
 
 
-def test_semantics_can_be_kept_from_moving_the_surface():
-    torch.manual_seed(0)
-    field = small_field()
+def six_rays_of_16_samples():
+    """Six rays from one point into the field's positive octant, 16 sample depths each: (6,3), (6,3), (6,16)."""
     R, S = 6, 16
     origins = torch.full((R, 3), 0.1)
     dirs = torch.nn.functional.normalize(torch.rand(R, 3) + 0.1, dim=1)
-    t = torch.linspace(0.05, 0.9, S).expand(R, S).clone()
+    return origins, dirs, torch.linspace(0.05, 0.9, S).expand(R, S).clone()
+
+
+def test_semantics_can_be_kept_from_moving_the_surface():
+    torch.manual_seed(0)
+    field = small_field()
+    origins, dirs, t = six_rays_of_16_samples()
     outs = {}
     for moves in (True, False):
         field.zero_grad(set_to_none=True)
@@ -509,10 +514,7 @@ def test_a_semantic_loss_kept_to_its_own_features_leaves_the_geometry_untrained(
     shape parameter; the paper's way it reaches them all."""
     torch.manual_seed(0)
     field = small_field(fusion="concat")
-    R, S = 6, 16
-    origins = torch.full((R, 3), 0.1)
-    dirs = torch.nn.functional.normalize(torch.rand(R, 3) + 0.1, dim=1)
-    t = torch.linspace(0.05, 0.9, S).expand(R, S).clone()
+    origins, dirs, t = six_rays_of_16_samples()
     reached = {}
     for shared in (True, False):
         field.zero_grad(set_to_none=True)
