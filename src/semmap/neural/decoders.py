@@ -38,14 +38,15 @@ class Decoders(nn.Module):
         """sem_own > 0: the semantic head still reads all of g, but its gradient reaches g[:, :sem_own] alone (the
         semantic part of the fused feature); the rest of g takes none from it."""
         heads = self.heads()
+        stacked = [h for h in heads if h is not self.sem] if sem_own else heads
         # the heads' first layers read the same g: one product of g with their stacked weights, (N, heads*hidden)
-        first = torch.relu(torch.addmm(torch.cat([h[0].bias for h in heads]), g,
-                                       torch.cat([h[0].weight for h in heads]).T))
+        first = torch.relu(torch.addmm(torch.cat([h[0].bias for h in stacked]), g,
+                                       torch.cat([h[0].weight for h in stacked]).T))
         parts = list(first.split(heads[0][0].out_features, dim=1))
-        if sem_own:
+        if sem_own:  # the semantic head's first layer apart, its product split at sem_own
             W, b = self.sem[0].weight, self.sem[0].bias
             own = torch.addmm(b, g[:, :sem_own], W[:, :sem_own].T)
-            parts[2] = torch.relu(torch.addmm(own, g[:, sem_own:].detach(), W[:, sem_own:].T))
+            parts.insert(2, torch.relu(torch.addmm(own, g[:, sem_own:].detach(), W[:, sem_own:].T)))
         raw = [h[2:](part) for h, part in zip(heads, parts)]
         out = {"sdf": raw[0][:, 0], "rgb": torch.sigmoid(raw[1]), "sem": raw[2]}
         if self.feat is not None:

@@ -129,6 +129,7 @@ def render_rays(field: SemanticField, origins: Tensor, dirs: Tensor, t: Tensor,
     keeps it from those shared features too, but for h_sem (SemanticField.forward)."""
     R, S = t.shape
     points = (origins[:, None, :] + t[..., None] * dirs[:, None, :]).reshape(-1, 3)
+    # fields that know only forward(points) (as test fields do) render as before unless the option is asked for
     out = field(points) if sem_trains_shared else field(points, sem_trains_shared=False)
     sdf = out["sdf"].reshape(R, S)
     sigma_geo, sigma_sem = field.densities(sdf, sdf if sem_moves_surface else sdf.detach())
