@@ -54,7 +54,7 @@ def scene(synthetic):
 def config(*overrides):
     with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
         return compose(config_name="evaluate", overrides=["task=maps", f"task.scenes=[{SCENE}]",
-                                                          "task.progress=false", *overrides])
+                                                          "task.progress=false", SYNTHETIC_OVERRIDE, *overrides])
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
