@@ -81,6 +81,14 @@ def test_generation_is_seeded_and_reproducible(tmp_path):
     assert len(ds) == 2 and ds.scenes == ["scene0000_00"]  # the second cached scene is not part of this set
     with pytest.raises(ConfigError, match="not among the 1 synthetic scenes"):
         SyntheticScenes(root=tmp_path / "a", num_scenes=1, frames_per_scene=2, seed=7, scenes=["scene0001_00"])
+    # picked scenes are the only ones rendered, and they are the scenes a full set renders
+    picked = SyntheticScenes(root=tmp_path / "d", num_scenes=3, frames_per_scene=2, seed=7, scenes=["scene0001_00"],
+                             progress=False)
+    d = tmp_path / "d" / a.name
+    assert picked.scenes == ["scene0001_00"] and len(picked) == 2
+    assert sorted(p.name for p in d.glob("scene*")) == ["scene0001_00"]
+    for rel in ("scene0001_00/depth/1.png", "scene0001_00/label-filt/1.png", "scene0001_00/pose/1.txt"):
+        assert (d / rel).read_bytes() == (a / rel).read_bytes()
 
 
 def test_interrupted_render_leaves_no_scene(tmp_path, monkeypatch):

@@ -92,22 +92,24 @@ def scene_names(num_scenes: int) -> list[str]:
 
 
 def generate_scenes(root: str | Path | None = None, num_scenes: int = 25, frames_per_scene: int = 36, seed: int = 0,
-                    step: float = 0.03, progress: bool = True) -> Path:
+                    step: float = 0.03, progress: bool = True, only: list[str] | None = None) -> Path:
     """Render whichever of the scenes are not cached yet; returns the folder holding them (and the TSV).
 
-    Scenes are cached one by one, so asking for more scenes later renders only the new ones.
+    Scenes are cached one by one, so asking for more scenes later renders only the new ones. `only`: names among
+    the num_scenes to render (the rest are left for a later call); a scene is the same whichever set it came with.
     """
     base = Path(root) if root is not None else default_cache_dir() / "synthetic"
     folder = base / f"v{GENERATOR_VERSION}-seed{seed}-frames{frames_per_scene}-step{step:g}"
     names = scene_names(num_scenes)
-    if (folder / TSV_NAME).is_file() and all((folder / n / "COMPLETE").is_file() for n in names):
+    wanted = set(names if only is None else only)
+    if (folder / TSV_NAME).is_file() and all((folder / n / "COMPLETE").is_file() for n in wanted):
         return folder
     folder.mkdir(parents=True, exist_ok=True)
     with open(folder / ".lock", "a+") as lock:  # "a+": opening must not wipe the holder's pid
         hold_render_lock(lock, folder)  # one process renders; the others wait here, then find it done
         kinds = list(ROOM_KINDS)
         order = np.random.default_rng(seed).permutation(len(kinds))
-        todo = [k for k, n in enumerate(names) if not (folder / n / "COMPLETE").is_file()]
+        todo = [k for k, n in enumerate(names) if n in wanted and not (folder / n / "COMPLETE").is_file()]
         if todo:
             log.info("rendering %d synthetic scene(s) into %s", len(todo), folder)
         jobs = [(folder, names[k], kinds[order[k % len(kinds)]], frames_per_scene, seed * 1000 + k, step)
@@ -174,7 +176,6 @@ def SyntheticScenes(root=None, num_scenes: int = 25, frames_per_scene: int = 36,
                     classes: str = "scannet20") -> ScanNetDataset:
     """The synthetic scenes (rendered on first use) read back through the ScanNet loader, labelled in `classes`
     (scannet20, or nyu40: the NYU ids of the same 20 classes, as ScanNet's TSV gives them)."""
-    folder = generate_scenes(root, num_scenes, frames_per_scene, seed, step, progress)
     names = scene_names(num_scenes)
     if scenes is not None:
         scenes = [scenes] if isinstance(scenes, str) else list(scenes)
@@ -182,6 +183,7 @@ def SyntheticScenes(root=None, num_scenes: int = 25, frames_per_scene: int = 36,
         if unknown:
             raise ConfigError(f"data.scenes {unknown} are not among the {num_scenes} synthetic scenes "
                               f"({names[0]} .. {names[-1]})")
+    folder = generate_scenes(root, num_scenes, frames_per_scene, seed, step, progress, only=scenes)  # picked: only those
     dataset = ScanNetDataset(folder, scenes=scenes or names, every_n=every_n, image_size=image_size,
                              label_map=folder / TSV_NAME, classes=classes)
     dataset.name = "synthetic"
