@@ -89,6 +89,8 @@ def test_generation_is_seeded_and_reproducible(tmp_path):
     assert sorted(p.name for p in d.glob("scene*")) == ["scene0001_00"]
     for rel in ("scene0001_00/depth/1.png", "scene0001_00/label-filt/1.png", "scene0001_00/pose/1.txt"):
         assert (d / rel).read_bytes() == (a / rel).read_bytes()
+    with pytest.raises(ValueError, match="not among the 3 synthetic scenes"):
+        generate_scenes(tmp_path / "d", num_scenes=3, frames_per_scene=2, seed=7, only=["scene0007_00"])
 
 
 def test_interrupted_render_leaves_no_scene(tmp_path, monkeypatch):

@@ -243,7 +243,8 @@ def segmentation_cfg(checkpoint, out, *overrides):
     with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
         cfg = compose(config_name="evaluate", overrides=["task=segmentation", f"ckpt_path={checkpoint}",
                                                          f"output_dir={out}", "data.image_size=[96,128]",
-                                                         "data.every_n=20", "task.split=val", SYNTHETIC_OVERRIDE, *overrides])
+                                                         "data.every_n=20", "task.split=val", SYNTHETIC_OVERRIDE,
+                                                         *overrides])
     OmegaConf.resolve(cfg)
     out.mkdir(parents=True, exist_ok=True)
     return cfg

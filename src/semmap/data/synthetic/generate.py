@@ -102,6 +102,8 @@ def generate_scenes(root: str | Path | None = None, num_scenes: int = 25, frames
     folder = base / f"v{GENERATOR_VERSION}-seed{seed}-frames{frames_per_scene}-step{step:g}"
     names = scene_names(num_scenes)
     wanted = set(names if only is None else only)
+    if not wanted <= set(names):
+        raise ValueError(f"scenes {sorted(wanted - set(names))} are not among the {num_scenes} synthetic scenes")
     if (folder / TSV_NAME).is_file() and all((folder / n / "COMPLETE").is_file() for n in wanted):
         return folder
     folder.mkdir(parents=True, exist_ok=True)
@@ -183,7 +185,7 @@ def SyntheticScenes(root=None, num_scenes: int = 25, frames_per_scene: int = 36,
         if unknown:
             raise ConfigError(f"data.scenes {unknown} are not among the {num_scenes} synthetic scenes "
                               f"({names[0]} .. {names[-1]})")
-    folder = generate_scenes(root, num_scenes, frames_per_scene, seed, step, progress, only=scenes)  # picked: only those
+    folder = generate_scenes(root, num_scenes, frames_per_scene, seed, step, progress, only=scenes)  # the picked only
     dataset = ScanNetDataset(folder, scenes=scenes or names, every_n=every_n, image_size=image_size,
                              label_map=folder / TSV_NAME, classes=classes)
     dataset.name = "synthetic"
