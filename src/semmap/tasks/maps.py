@@ -28,6 +28,7 @@ from semmap.pipeline import (BuildStats, GridSettings, MatchSettings, Observer, 
                              build_maps, combined_block, evenly, gt_cloud, method_block, score_maps, select_frames)
 from semmap.tasks.map_config import choose_scenes, map_configs
 from semmap.tasks.map_report import write_report
+from semmap.tasks.splits import dataset_for
 from semmap.utils.io import atomic_dir, write_json_atomic
 
 log = logging.getLogger(__name__)
@@ -157,7 +158,7 @@ def map_scene(cfg: DictConfig, configs: dict, frames, track, label_source, outpu
 def run(cfg: DictConfig, output_dir: Path) -> dict:
     if cfg.task.get("threads"):  # the settings were checked at the entry point (semmap.tasks.settings)
         torch.set_num_threads(int(cfg.task.threads))
-    return build_and_evaluate(cfg, instantiate(cfg.data.dataset), Path(output_dir))
+    return build_and_evaluate(cfg, dataset_for(cfg.data, cfg.task.get("scenes"), "task.scenes"), Path(output_dir))
 
 
 def build_and_evaluate(cfg: DictConfig, dataset, output_dir: Path) -> dict:

@@ -29,6 +29,7 @@ from semmap.errors import ConfigError, DataError
 from semmap.evaluation.overlays import overlay, to_uint8
 from semmap.mapping.frames import prediction_grid
 from semmap.tasks.map_config import choose_scenes
+from semmap.tasks.splits import dataset_for
 from semmap.utils.io import atomic_path, file_digest, read_json, write_json_atomic
 from semmap.utils.probabilities import predicted_labels
 
@@ -111,7 +112,7 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
     # predictions in the data's class set (classes=..., labels.source.classes), the checkpoint's mapped to it
     source = instantiate(cfg.labels.source)
     source.check()
-    dataset = instantiate(cfg.data.dataset)
+    dataset = dataset_for(cfg.data, cfg.task.get("scenes"), "task.scenes")
     scenes = choose_scenes(cfg.task, dataset, source)
     frames = dataset.select_scenes(scenes)
     if len(frames) == 0:

@@ -34,6 +34,7 @@ from semmap.neural.losses import LossWeights
 from semmap.neural.online import FrameRecord, MappingSettings, OnlineSLAM
 from semmap.neural.optimise import Sampling
 from semmap.neural.tracking import TrackingSettings
+from semmap.tasks.splits import dataset_for
 from semmap.types import RGBDFrame, Trajectory
 
 log = logging.getLogger(__name__)
@@ -89,7 +90,7 @@ def settings_from(m: DictConfig) -> tuple[Sampling, LossWeights, TrackingSetting
 
 def scene_frames(cfg: DictConfig):
     """(scene name, its frames) from data and task.scene / task.frames (the first N frames)."""
-    dataset = instantiate(cfg.data.dataset)
+    dataset = dataset_for(cfg.data, cfg.task.get("scene"), "task.scene")
     check_data_classes(dataset, configured_class_set(cfg), str(cfg.data.name), "the Sem-SLAM field's renderings")
     scenes = list(dataset.scenes)
     if not scenes:

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from semmap.errors import ConfigError, DataError
+from hydra.utils import instantiate
+from omegaconf import DictConfig
+
+from semmap.errors import ConfigError, DataError, SemmapError
 
 SPLITS = ("train", "val", "test")
 
@@ -44,3 +47,27 @@ def split_dataset(split: str | None, meta: dict | None, dataset, **kwargs):
 
 
 __all__ = ["SPLITS", "split_dataset", "split_scenes"]
+
+
+RENDERED_ON_FIRST_USE = ("semmap.data.synthetic.SyntheticScenes",)  # datasets whose scenes cost minutes to build
+
+
+def dataset_for(data: DictConfig, scenes, key: str):
+    """The dataset of the `data` config, for the synthetic data built for `scenes` alone where a task names them
+    (under `key`, e.g. task.scenes) and data.scenes does not: a fresh machine then renders only those rooms, not all
+    data.num_scenes. Other datasets list their scenes cheaply and are built whole (their scene names need not be
+    folder names: a flat 7-Scenes folder is one scene named after it)."""
+    given = scenes
+    if isinstance(scenes, str):
+        scenes = [scenes]
+    if not scenes or data.get("scenes") is not None or data.dataset.get("_target_") not in RENDERED_ON_FIRST_USE:
+        return instantiate(data.dataset)
+    try:
+        return instantiate(data.dataset, scenes=list(scenes))
+    except Exception as error:  # noqa: BLE001 - Hydra wraps the dataset's own error; a bug is raised again
+        cause = error
+        while cause is not None and not isinstance(cause, SemmapError):
+            cause = cause.__cause__ or cause.__context__
+        if cause is None:
+            raise
+        raise ConfigError(f"{key}={given}: {cause}") from None

@@ -183,7 +183,7 @@ def SyntheticScenes(root=None, num_scenes: int = 25, frames_per_scene: int = 36,
         scenes = [scenes] if isinstance(scenes, str) else list(scenes)
         unknown = [s for s in scenes if s not in names]
         if unknown:
-            raise ConfigError(f"data.scenes {unknown} are not among the {num_scenes} synthetic scenes "
+            raise ConfigError(f"scene(s) {unknown} are not among the {num_scenes} synthetic scenes "
                               f"({names[0]} .. {names[-1]})")
     folder = generate_scenes(root, num_scenes, frames_per_scene, seed, step, progress, only=scenes)  # the picked only
     dataset = ScanNetDataset(folder, scenes=scenes or names, every_n=every_n, image_size=image_size,
