@@ -10,7 +10,7 @@ from torch import Tensor
 from semmap.classes import NUM_CLASSES, UNLABELLED
 from semmap.errors import ConfigError
 from semmap.types import LabelPrediction, RGBDFrame
-from semmap.utils.probabilities import one_hot
+from semmap.utils.probabilities import one_hot_first
 
 
 def require_label(frame: RGBDFrame, source: str) -> Tensor:
@@ -23,7 +23,7 @@ def require_label(frame: RGBDFrame, source: str) -> Tensor:
 
 def one_hot_chw(label: Tensor, num_classes: int) -> Tensor:
     """Class ids (H,W) -> one-hot probabilities (C,H,W) float32, contiguous."""
-    return one_hot(label, num_classes).permute(2, 0, 1).contiguous()
+    return one_hot_first(label, num_classes)
 
 
 class GroundTruthLabels:
@@ -70,10 +70,10 @@ class NoisyGroundTruthLabels:
             random = torch.randint(1, self.num_classes, label.shape, generator=gen)
             label = torch.where(flip & labelled, random, label)
             return LabelPrediction(one_hot_chw(label, self.num_classes), labelled)
-        probs = one_hot(label, self.num_classes).permute(2, 0, 1)
+        probs = one_hot_first(label, self.num_classes)
         probs = probs + torch.randn(probs.shape, generator=gen) * self.level
         probs[UNLABELLED] = 0.0
         probs = probs.clamp_min(0.0)
         total = probs.sum(dim=0, keepdim=True)
-        fallback = one_hot(label, self.num_classes).permute(2, 0, 1)
+        fallback = one_hot_first(label, self.num_classes)
         return LabelPrediction(torch.where(total > 0, probs / total.clamp_min(1e-12), fallback).contiguous(), labelled)
