@@ -706,3 +706,46 @@ def test_a_view_renders_the_surface_band_so_free_space_fog_does_not_pull_its_dep
     assert float((fog["depth"] - 2.0).median()) < -0.02, fog["depth"]
     with pytest.raises(ValueError, match="no samples"):
         render_view(field, K, torch.eye(4), 12, 16, Sampling(surface=0, render_stratified=0))
+
+
+def test_reused_stacks_concatenate_once_per_block_and_never_across_steps():
+    """Inside reused_stacks() a frozen lookup reuses one concatenation of the plane sets and gives the same
+    features; a lookup that trains the planes still concatenates afresh (its gradient reaches them); after the
+    block, an optimizer step shows in the next block's lookups."""
+    from semmap.neural import grids
+    from semmap.neural.optimise import make_optimizer
+
+    torch.manual_seed(0)
+    field = small_field()
+    points = torch.rand(50, 3)
+    with torch.no_grad():
+        plain = field.grid_tokens(points)
+    made = []
+    cat = torch.cat
+
+    def counting_cat(tensors, *args, **kwargs):
+        made.append(len(tensors))
+        return cat(tensors, *args, **kwargs)
+
+    grids.torch.cat = counting_cat
+    try:
+        with grids.reused_stacks(), torch.no_grad():
+            first = field.grid_tokens(points)
+            second = field.grid_tokens(points)
+        reused = len(made)
+        with grids.reused_stacks():
+            field.grid_tokens(points)[1].square().sum().backward()  # trains the planes: no reuse
+        trained = len(made) - reused
+    finally:
+        grids.torch.cat = cat
+    # geometry, colour and semantics share the 0.5 m and the 0.25 m plane shapes: two groups of three sets, one
+    # concatenation each per block, however many lookups the block makes
+    assert made == [3, 3, 3, 3] and reused == 2 and trained == 2
+    for a, b, c in zip(plain, first, second):
+        assert torch.equal(a, b) and torch.equal(a, c)
+    assert all(g.data.grad is not None and g.data.grad.abs().sum() > 0 for g in field.rgb.scales)
+    optimizer = make_optimizer(field, 0.1, 0.01)
+    optimizer.step()
+    with grids.reused_stacks(), torch.no_grad():
+        after = field.grid_tokens(points)[1]
+        assert torch.allclose(after, field.rgb(points), atol=1e-6) and not torch.allclose(after, plain[1])

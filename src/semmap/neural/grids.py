@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import torch
@@ -37,10 +38,45 @@ def sample_planes(planes: Tensor, x: Tensor, kind: str = "planes") -> Tensor:
     the three bilinear lookups (ESLAM's and SNI-SLAM's rule) or, kind 'planes_product', their product (K-Planes':
     a feature is large only where all three planes agree, so a surface's trace on one plane does not reappear
     everywhere along the axis it is shared over)."""
-    coords = torch.stack([x[:, [0, 1]], x[:, [0, 2]], x[:, [1, 2]]])  # (3,N,2)
+    coords = plane_coordinates(x)  # (3,N,2)
     out = F.grid_sample(planes, coords[:, :, None, :].to(planes.dtype), mode="bilinear", padding_mode="border",
                         align_corners=True)  # (3,C,N,1)
     return combine_planes(out[..., 0], kind, 0).T
+
+
+def plane_coordinates(x: Tensor) -> Tensor:
+    """x (N,3) -> (3,N,2): its (x,y), (x,z) and (y,z) coordinates, one pair per plane."""
+    return torch.stack([x[:, :2], x[:, 0::2], x[:, 1:]])
+
+
+_REUSED: dict[tuple, Tensor] | None = None  # inside reused_stacks(): concatenations kept for the block
+
+
+@contextlib.contextmanager
+def reused_stacks():
+    """Within the block the planes do not change (tracking queries a frozen field ~10 times a frame), so each
+    concatenation of plane sets (stacked_planes) is made once and reused; it is dropped at the end. A version
+    counter cannot tell when to drop it outside such a block: fused Adam steps the planes in place without bumping
+    theirs."""
+    global _REUSED
+    outer, _REUSED = _REUSED, ({} if _REUSED is None else _REUSED)
+    try:
+        yield
+    finally:
+        _REUSED = outer
+
+
+def stacked_planes(plane_sets: list[Tensor]) -> Tensor:
+    """The plane sets concatenated along the planes, (3n,C,R,R); inside reused_stacks() and without gradients,
+    one concatenation per set of planes for the whole block (the default fine planes: 16 MB, 1-4 ms a copy here)."""
+    if len(plane_sets) == 1:
+        return plane_sets[0]
+    if _REUSED is None or (torch.is_grad_enabled() and any(p.requires_grad for p in plane_sets)):
+        return torch.cat(plane_sets)
+    key = tuple((p.data_ptr(), tuple(p.shape), p.dtype, p.device) for p in plane_sets)
+    if key not in _REUSED:
+        _REUSED[key] = torch.cat(plane_sets)
+    return _REUSED[key]
 
 
 def sample_plane_sets(plane_sets: list[Tensor], x: Tensor, kind: str = "planes") -> list[Tensor]:
@@ -48,10 +84,11 @@ def sample_plane_sets(plane_sets: list[Tensor], x: Tensor, kind: str = "planes")
     set, as sample_planes gives it, from a single grid_sample over all their planes (its CPU backward shares out
     the work by plane: nine or six planes keep two threads busier than three)."""
     n = len(plane_sets)
-    coords = torch.stack([x[:, [0, 1]], x[:, [0, 2]], x[:, [1, 2]]])[:, :, None, :]  # (3,N,1,2)
-    planes = torch.cat(plane_sets) if n > 1 else plane_sets[0]
-    out = F.grid_sample(planes, coords.repeat(n, 1, 1, 1).to(planes.dtype), mode="bilinear", padding_mode="border",
-                        align_corners=True)  # (3n,C,N,1)
+    coords = plane_coordinates(x)[:, :, None, :]  # (3,N,1,2)
+    planes = stacked_planes(plane_sets)
+    grid = coords.to(planes.dtype)
+    grid = grid[None].expand(n, *grid.shape).reshape(3 * n, *grid.shape[1:]) if n > 1 else grid  # (3n,N,1,2)
+    out = F.grid_sample(planes, grid, mode="bilinear", padding_mode="border", align_corners=True)  # (3n,C,N,1)
     combined = combine_planes(out[..., 0].reshape(n, 3, *out.shape[1:3]), kind, 1)  # (n,C,N)
     return [part.T for part in combined]
 

@@ -14,6 +14,7 @@ from semmap.geometry.se3 import invert, rotation_angle
 from semmap.neural.batch import FieldView, RayBatch, in_world, sample_patches
 from semmap.neural.field import SemanticField
 from semmap.neural.gauss_newton import prior_precision, se3_update, track_gauss_newton
+from semmap.neural.grids import reused_stacks
 from semmap.neural.losses import LossWeights
 from semmap.neural.optimise import Sampling, step_losses
 from semmap.neural.photometric import ReferenceFrame
@@ -136,12 +137,14 @@ def pose_change(T_a: Tensor, T_b: Tensor) -> tuple[float, float]:
 
 @contextlib.contextmanager
 def frozen(field: SemanticField):
-    """The field's parameters take no gradient inside the block (tracking moves the pose only)."""
+    """The field's parameters take no gradient inside the block (tracking moves the pose only), and its plane sets
+    are concatenated once for the block (grids.reused_stacks)."""
     flags = [p.requires_grad for p in field.parameters()]
     for p in field.parameters():
         p.requires_grad_(False)
     try:
-        yield field
+        with reused_stacks():  # the planes are the same for every query in the block
+            yield field
     finally:
         for p, flag in zip(field.parameters(), flags):
             p.requires_grad_(flag)
