@@ -749,3 +749,30 @@ def test_reused_stacks_concatenate_once_per_block_and_never_across_steps():
     with grids.reused_stacks(), torch.no_grad():
         after = field.grid_tokens(points)[1]
         assert torch.allclose(after, field.rgb(points), atol=1e-6) and not torch.allclose(after, plain[1])
+
+
+class TiltedWall(SemanticField):
+    """The plane z = 2 + 0.3 x seen from the origin, coloured and classed by position, so every pixel differs."""
+
+    def forward(self, points_w):
+        x, y, z = points_w.unbind(dim=1)
+        sdf = ((2.0 + 0.3 * x - z) / 1.044).clamp(-0.06, 0.06)
+        rgb = torch.stack([torch.sigmoid(x), torch.sigmoid(y), torch.sigmoid(x * y)], dim=1)
+        return {"sdf": sdf, "rgb": rgb, "sem": torch.stack([x, y, -x - y], dim=1)}
+
+
+def test_a_view_renders_the_same_in_any_chunk_of_rays():
+    """render_view's chunks of rays (the last one partial) give the image one chunk gives: rays are independent."""
+    from semmap.neural.optimise import render_view
+
+    field = TiltedWall([-2.0, -2.0, 0.0], [2.0, 2.0, 3.0], 3, geo_resolutions=(1.0,), app_resolutions=(1.0,),
+                       channels=2, hidden=4)
+    K = torch.tensor([[20.0, 0.0, 7.5], [0.0, 20.0, 5.5], [0.0, 0.0, 1.0]])
+    sampling = Sampling(coarse=32, surface=8)
+    whole = render_view(field, K, torch.eye(4), 12, 16, sampling, chunk=12 * 16)
+    assert bool(whole["hit"].all())
+    assert float(whole["depth"].std()) > 0.05 and float(whole["rgb"].std()) > 0.01  # pixels differ
+    for chunk in (7, 64):
+        parts = render_view(field, K, torch.eye(4), 12, 16, sampling, chunk=chunk)
+        for key, value in whole.items():
+            assert torch.allclose(parts[key].float(), value.float(), atol=1e-6), key

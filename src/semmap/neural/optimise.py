@@ -49,10 +49,12 @@ def step_losses(field: SemanticField, batch: RayBatch, sampling: Sampling, weigh
 
 @torch.no_grad()
 def render_view(field: SemanticField, K: Tensor, T_wc: Tensor, height: int, width: int, sampling: Sampling,
-                chunk: int = 4096) -> dict[str, Tensor]:
+                chunk: int = 512) -> dict[str, Tensor]:
     """A whole camera image without depth: a coarse pass finds each ray's first surface (SDF sign change),
     then the near-surface samples around it (and `render_stratified` over the ray) are rendered. -> rgb (3,H,W),
-    depth (H,W) metres (normalised by the opacity), probs (C,H,W), opacity (H,W), hit (H,W) bool (a surface was found)."""
+    depth (H,W) metres (normalised by the opacity), probs (C,H,W), opacity (H,W), hit (H,W) bool (a surface was found).
+    `chunk` rays at a time: 512 x 64 coarse samples keep the fused features at 16 MB; 4096 rays made 134 MB tensors,
+    fresh pages from the system at each, and a 160x120 view took 2-3x as long (the same images)."""
     if sampling.surface + sampling.render_stratified < 1:
         raise ValueError(f"Sampling(surface={sampling.surface}, render_stratified={sampling.render_stratified}): "
                          "a view would be rendered with no samples; give one of them at least 1")
