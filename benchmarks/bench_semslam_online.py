@@ -14,7 +14,8 @@ import os
 import statistics
 import time
 
-SCENE, FRAMES = "scene0001_00", 24
+SCENE, FRAMES = "scene0000_00", 60
+DATA = ["data.num_scenes=1", "data.frames_per_scene=60"]  # the README's room: the goal is set on 50 frames or more
 
 
 ORB_GUESS = ["mapper.tracking.guess=orb"]  # ORB's frame-to-frame motion as the guess, held by its prior (1 cm, 0.5 deg)
@@ -27,8 +28,8 @@ def measure(extra: list[str]) -> dict:
     from benchmarks.config import composed
     from semmap.tasks.semslam_online import ate_of, run_online, scene_frames
 
-    cfg = composed("evaluate", ["task=semslam", f"task.scene={SCENE}", f"task.frames={FRAMES}", "task.progress=false",
-                                *extra])
+    cfg = composed("evaluate", ["task=semslam", *DATA, f"task.scene={SCENE}", f"task.frames={FRAMES}",
+                                "task.progress=false", *extra])
     _, frames, indices = scene_frames(cfg)
     source = instantiate(cfg.labels.source)
     load_before = os.getloadavg()

@@ -55,6 +55,7 @@ def test_data_scenes_win_and_no_names_build_every_scene(tmp_path):
 
 def test_real_frames_are_built_whole(tmp_path):
     """A flat 7-Scenes folder is one scene named after the folder, not a subfolder: named, it is still found."""
-    cfg = compose_cfg("evaluate", ["data=frames", f"data.root={shared_path('7scenes_tsdf_fusion_python', 'data')}"], tmp_path / "out")
+    root = shared_path("7scenes_tsdf_fusion_python", "data")
+    cfg = compose_cfg("evaluate", ["data=frames", f"data.root={root}"], tmp_path / "out")
     dataset = dataset_for(cfg.data, ["data"], "task.scenes")
     assert dataset.scenes == ["data"] and len(dataset) == 50
