@@ -20,3 +20,13 @@ class DataError(SemmapError):
 
 class ConfigError(SemmapError):
     """A configuration value is out of range or inconsistent."""
+
+
+class UnknownScenes(ConfigError):
+    """Scene names a dataset does not hold: `unknown` of the ones asked for, `where` the dataset's own names in
+    words; `key` the setting that named them (data.scenes unless a task passed its own)."""
+
+    def __init__(self, unknown: list[str], where: str, key: str = "data.scenes"):
+        self.unknown, self.where, self.key = list(unknown), where, key
+        verb = "is" if len(self.unknown) == 1 else "are"
+        super().__init__(f"{key}: {', '.join(self.unknown)} {verb} not among {where}")

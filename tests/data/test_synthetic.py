@@ -79,7 +79,7 @@ def test_generation_is_seeded_and_reproducible(tmp_path):
     assert not list(a.glob(".*partial*"))
     ds = SyntheticScenes(root=tmp_path / "a", num_scenes=1, frames_per_scene=2, seed=7, progress=False)
     assert len(ds) == 2 and ds.scenes == ["scene0000_00"]  # the second cached scene is not part of this set
-    with pytest.raises(ConfigError, match="not among the 1 synthetic scenes"):
+    with pytest.raises(ConfigError, match=r"^data\.scenes: scene0001_00 is not among the 1 synthetic scenes"):
         SyntheticScenes(root=tmp_path / "a", num_scenes=1, frames_per_scene=2, seed=7, scenes=["scene0001_00"])
     # picked scenes are the only ones rendered, and they are the scenes a full set renders
     picked = SyntheticScenes(root=tmp_path / "d", num_scenes=3, frames_per_scene=2, seed=7, scenes=["scene0001_00"],

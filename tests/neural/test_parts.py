@@ -708,12 +708,13 @@ def test_a_view_renders_the_surface_band_so_free_space_fog_does_not_pull_its_dep
         render_view(field, K, torch.eye(4), 12, 16, Sampling(surface=0, render_stratified=0))
 
 
-def test_reused_stacks_concatenate_once_per_block_and_never_across_steps():
-    """Inside reused_stacks() a frozen lookup reuses one concatenation of the plane sets and gives the same
-    features; a lookup that trains the planes still concatenates afresh (its gradient reaches them); after the
-    block, an optimizer step shows in the next block's lookups."""
+def test_reused_stacks_concatenate_once_per_block_and_never_across_steps(monkeypatch):
+    """Inside reused_stacks() lookups that need no gradient to the planes (no_grad, or planes frozen as tracking's
+    frozen() leaves them) reuse one concatenation of the plane sets and give the same features; a lookup that
+    trains the planes concatenates afresh (its gradient reaches them); after the block, an optimizer step shows."""
     from semmap.neural import grids
     from semmap.neural.optimise import make_optimizer
+    from semmap.neural.tracking import frozen
 
     torch.manual_seed(0)
     field = small_field()
@@ -727,29 +728,31 @@ def test_reused_stacks_concatenate_once_per_block_and_never_across_steps():
         made.append(len(tensors))
         return cat(tensors, *args, **kwargs)
 
-    grids.torch.cat = counting_cat
-    try:
-        with grids.reused_stacks(), torch.no_grad():
-            first = field.grid_tokens(points)
-            second = field.grid_tokens(points)
-        reused = len(made)
-        with grids.reused_stacks():
-            field.grid_tokens(points)[1].square().sum().backward()  # trains the planes: no reuse
-        trained = len(made) - reused
-    finally:
-        grids.torch.cat = cat
+    monkeypatch.setattr(grids.torch, "cat", counting_cat)
+    with grids.reused_stacks(), torch.no_grad():
+        first = field.grid_tokens(points)
+        second = field.grid_tokens(points)
+    reused = len(made)
+    with frozen(field):  # gradients on (to the pose, in tracking), the planes frozen: reused as well
+        assert grids._REUSED is not None
+        third = field.grid_tokens(points.clone().requires_grad_())
+    frozen_made = len(made) - reused
+    with grids.reused_stacks():
+        field.grid_tokens(points)[1].square().sum().backward()  # trains the planes: no reuse
+    trained = len(made) - reused - frozen_made
+    monkeypatch.undo()
+    assert grids._REUSED is None
     # geometry, colour and semantics share the 0.5 m and the 0.25 m plane shapes: two groups of three sets, one
     # concatenation each per block, however many lookups the block makes
-    assert made == [3, 3, 3, 3] and reused == 2 and trained == 2
-    for a, b, c in zip(plain, first, second):
-        assert torch.equal(a, b) and torch.equal(a, c)
+    assert made == [3] * 6 and reused == frozen_made == trained == 2
+    for a, b, c, d in zip(plain, first, second, third):
+        assert torch.equal(a, b) and torch.equal(a, c) and torch.equal(a, d.detach())
     assert all(g.data.grad is not None and g.data.grad.abs().sum() > 0 for g in field.rgb.scales)
     optimizer = make_optimizer(field, 0.1, 0.01)
     optimizer.step()
     with grids.reused_stacks(), torch.no_grad():
         after = field.grid_tokens(points)[1]
         assert torch.allclose(after, field.rgb(points), atol=1e-6) and not torch.allclose(after, plain[1])
-
 
 class TiltedWall(SemanticField):
     """The plane z = 2 + 0.3 x seen from the origin, coloured and classed by position, so every pixel differs."""

@@ -7,7 +7,7 @@ import pytest
 
 from conftest import shared_path
 from helpers import compose_cfg
-from semmap.errors import ConfigError
+from semmap.errors import ConfigError, UnknownScenes
 from semmap.tasks.semslam_online import scene_frames
 from semmap.tasks.splits import dataset_for
 
@@ -38,9 +38,11 @@ def test_semslam_scene_renders_only_that_scene(tmp_path):
 
 def test_unknown_scene_names_the_task_key(tmp_path):
     cfg = compose_cfg("evaluate", [*SMALL, f"data.root={tmp_path / 'cache'}"], tmp_path / "out")
-    with pytest.raises(ConfigError, match=r"^task\.scene=scene0099_00: scene\(s\) \['scene0099_00'\] are not among "
-                                          r"the 3 synthetic scenes"):
+    with pytest.raises(ConfigError, match=r"^task\.scene: scene0099_00 is not among the 3 synthetic scenes "
+                                          r"\(scene0000_00 \.\. scene0002_00\)$"):
         dataset_for(cfg.data, "scene0099_00", "task.scene")
+    with pytest.raises(ConfigError, match=r"^task\.scenes: scene0007_00, scene0009_00 are not among the 3"):
+        dataset_for(cfg.data, ["scene0001_00", "scene0007_00", "scene0009_00"], "task.scenes")
     assert rendered(tmp_path / "cache") == []
 
 
@@ -59,3 +61,23 @@ def test_real_frames_are_built_whole(tmp_path):
     cfg = compose_cfg("evaluate", ["data=frames", f"data.root={root}"], tmp_path / "out")
     dataset = dataset_for(cfg.data, ["data"], "task.scenes")
     assert dataset.scenes == ["data"] and len(dataset) == 50
+
+
+def test_maps_task_builds_only_its_named_scenes(tmp_path, monkeypatch):
+    from semmap.tasks import maps
+
+    built = {}
+    monkeypatch.setattr(maps, "build_and_evaluate", lambda cfg, dataset, out: built.setdefault("scenes", dataset.scenes))
+    cfg = compose_cfg("evaluate", ["task=maps", "task.scenes=[scene0002_00]", *SMALL, f"data.root={tmp_path / 'c'}"],
+                      tmp_path / "out")
+    maps.run(cfg, tmp_path / "out")
+    assert built["scenes"] == ["scene0002_00"] and rendered(tmp_path / "c") == ["scene0002_00"]
+
+
+def test_other_errors_of_the_data_pass_through_unrenamed(tmp_path):
+    """Only unknown scene names are put under the task's key; any other error of the data keeps its own words."""
+    cfg = compose_cfg("evaluate", [*SMALL, f"data.root={tmp_path / 'c'}", "data.dataset.classes=bogus"], tmp_path / "o")
+    with pytest.raises(Exception) as caught:
+        dataset_for(cfg.data, "scene0001_00", "task.scene")
+    assert not isinstance(caught.value, UnknownScenes) and "task.scene" not in str(caught.value)
+    assert isinstance(caught.value.__cause__, ConfigError) and "not classes=bogus" in str(caught.value.__cause__)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 import torch.nn.functional as F
 
@@ -20,8 +21,14 @@ def test_one_hot_matches_torch_with_classes_last_and_first():
     assert torch.equal(first.sum(dim=0), torch.ones(48, 64))
 
 
-def test_ids_outside_the_classes_are_clamped():
+def test_ids_outside_the_classes_are_clamped_and_fractions_refused():
     labels = torch.tensor([[-3, 0, 4, 9]], dtype=torch.int32)  # int32 ids as a PNG reader may give
-    assert one_hot(labels, 5).argmax(dim=-1).tolist() == [[0, 0, 4, 4]]
-    assert one_hot_first(labels, 5).argmax(dim=0).tolist() == [[0, 0, 4, 4]]
+    reference = F.one_hot(torch.tensor([[0, 0, 4, 4]]), 5).float()
+    assert torch.equal(one_hot(labels, 5), reference)
+    assert torch.equal(one_hot_first(labels, 5), reference.permute(2, 0, 1))
     assert one_hot_first(torch.tensor([2]), 3).tolist() == [[0.0], [0.0], [1.0]]
+    for bad in (torch.tensor([1.7]), torch.tensor([True])):
+        with pytest.raises(TypeError, match="class ids must be integers"):
+            one_hot(bad, 3)
+        with pytest.raises(TypeError, match="class ids must be integers"):
+            one_hot_first(bad, 3)

@@ -10,7 +10,7 @@ from torch import Tensor
 from semmap.classes import NUM_CLASSES, UNLABELLED
 from semmap.errors import ConfigError
 from semmap.types import LabelPrediction, RGBDFrame
-from semmap.utils.probabilities import one_hot_first
+from semmap.utils.probabilities import one_hot, one_hot_first
 
 
 def require_label(frame: RGBDFrame, source: str) -> Tensor:
@@ -70,10 +70,10 @@ class NoisyGroundTruthLabels:
             random = torch.randint(1, self.num_classes, label.shape, generator=gen)
             label = torch.where(flip & labelled, random, label)
             return LabelPrediction(one_hot_chw(label, self.num_classes), labelled)
-        probs = one_hot_first(label, self.num_classes)
+        probs = one_hot(label, self.num_classes).permute(2, 0, 1)  # a (C,H,W) view, as before: the sums keep their order
         probs = probs + torch.randn(probs.shape, generator=gen) * self.level
         probs[UNLABELLED] = 0.0
         probs = probs.clamp_min(0.0)
         total = probs.sum(dim=0, keepdim=True)
-        fallback = one_hot_first(label, self.num_classes)
+        fallback = one_hot(label, self.num_classes).permute(2, 0, 1)
         return LabelPrediction(torch.where(total > 0, probs / total.clamp_min(1e-12), fallback).contiguous(), labelled)

@@ -49,17 +49,17 @@ def plane_coordinates(x: Tensor) -> Tensor:
     return torch.stack([x[:, :2], x[:, 0::2], x[:, 1:]])
 
 
-_REUSED: dict[tuple, Tensor] | None = None  # inside reused_stacks(): concatenations kept for the block
+_REUSED: dict[tuple, tuple[list[Tensor], Tensor]] | None = None  # inside reused_stacks(): key -> (sources, stack)
 
 
 @contextlib.contextmanager
 def reused_stacks():
-    """Within the block the planes do not change (tracking queries a frozen field ~10 times a frame), so each
-    concatenation of plane sets (stacked_planes) is made once and reused; it is dropped at the end. A version
-    counter cannot tell when to drop it outside such a block: fused Adam steps the planes in place without bumping
-    theirs."""
+    """Within the block the planes must not change (tracking queries a frozen field ~10 times a frame): each
+    concatenation of plane sets that needs no gradient (stacked_planes) is made once and reused, and dropped at the
+    end. A version counter cannot tell when to drop it outside such a block: fused Adam steps the planes in place
+    without bumping theirs. A nested block starts its own."""
     global _REUSED
-    outer, _REUSED = _REUSED, ({} if _REUSED is None else _REUSED)
+    outer, _REUSED = _REUSED, {}
     try:
         yield
     finally:
@@ -74,9 +74,11 @@ def stacked_planes(plane_sets: list[Tensor]) -> Tensor:
     if _REUSED is None or (torch.is_grad_enabled() and any(p.requires_grad for p in plane_sets)):
         return torch.cat(plane_sets)
     key = tuple((p.data_ptr(), tuple(p.shape), p.dtype, p.device) for p in plane_sets)
-    if key not in _REUSED:
-        _REUSED[key] = torch.cat(plane_sets)
-    return _REUSED[key]
+    kept = _REUSED.get(key)
+    if kept is None or any(a is not b for a, b in zip(kept[0], plane_sets)):  # the same tensors, not reused memory
+        kept = (list(plane_sets), torch.cat(plane_sets))
+        _REUSED[key] = kept
+    return kept[1]
 
 
 def sample_plane_sets(plane_sets: list[Tensor], x: Tensor, kind: str = "planes") -> list[Tensor]:

@@ -30,6 +30,7 @@ from semmap.neural.evaluate import score_views
 from semmap.neural.losses import LossWeights
 from semmap.neural.mesh import extract_mesh, write_mesh_ply
 from semmap.neural.optimise import Sampling
+from semmap.tasks.splits import dataset_for
 from semmap.tasks.train import remove_new, run_outputs, snapshot
 from semmap.utils.io import write_json_atomic
 from semmap.lit.loggers import build_loggers
@@ -86,7 +87,7 @@ def check_resume(path, field) -> Path:
 def run(cfg: DictConfig, output_dir: Path) -> dict:
     m = cfg.mapper
     progress = bool(cfg.task.get("progress", True))
-    dataset = instantiate(cfg.data.dataset)
+    dataset = dataset_for(cfg.data, cfg.task.get("scene"), "task.scene")
     classes = configured_class_set(cfg)
     check_data_classes(dataset, classes, str(cfg.data.name), "the Sem-SLAM field's renderings")
     scene = cfg.task.get("scene") or dataset.scenes[0]

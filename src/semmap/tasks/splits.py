@@ -7,7 +7,7 @@ from pathlib import Path
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
-from semmap.errors import ConfigError, DataError, SemmapError
+from semmap.errors import ConfigError, DataError, UnknownScenes
 
 SPLITS = ("train", "val", "test")
 
@@ -46,7 +46,7 @@ def split_dataset(split: str | None, meta: dict | None, dataset, **kwargs):
     return (dataset if split is None else dataset.select_scenes(scenes)), scenes
 
 
-__all__ = ["SPLITS", "split_dataset", "split_scenes"]
+__all__ = ["SPLITS", "dataset_for", "split_dataset", "split_scenes"]
 
 
 RENDERED_ON_FIRST_USE = ("semmap.data.synthetic.SyntheticScenes",)  # datasets whose scenes cost minutes to build
@@ -56,18 +56,18 @@ def dataset_for(data: DictConfig, scenes, key: str):
     """The dataset of the `data` config, for the synthetic data built for `scenes` alone where a task names them
     (under `key`, e.g. task.scenes) and data.scenes does not: a fresh machine then renders only those rooms, not all
     data.num_scenes. Other datasets list their scenes cheaply and are built whole (their scene names need not be
-    folder names: a flat 7-Scenes folder is one scene named after it)."""
-    given = scenes
+    folder names: a flat 7-Scenes folder is one scene named after it). A name the data lacks is refused under `key`."""
     if isinstance(scenes, str):
         scenes = [scenes]
     if not scenes or data.get("scenes") is not None or data.dataset.get("_target_") not in RENDERED_ON_FIRST_USE:
         return instantiate(data.dataset)
     try:
         return instantiate(data.dataset, scenes=list(scenes))
-    except Exception as error:  # noqa: BLE001 - Hydra wraps the dataset's own error; a bug is raised again
-        cause = error
-        while cause is not None and not isinstance(cause, SemmapError):
-            cause = cause.__cause__ or cause.__context__
-        if cause is None:
+    except Exception as error:  # noqa: BLE001 - Hydra wraps the dataset's own error; only unknown names are renamed
+        unknown, seen = error, set()
+        while unknown is not None and not isinstance(unknown, UnknownScenes) and id(unknown) not in seen:
+            seen.add(id(unknown))
+            unknown = unknown.__cause__ or unknown.__context__
+        if not isinstance(unknown, UnknownScenes):
             raise
-        raise ConfigError(f"{key}={given}: {cause}") from None
+        raise UnknownScenes(unknown.unknown, unknown.where, key) from None

@@ -30,16 +30,23 @@ def check_probabilities(probs: Tensor, dim: int = -1, atol: float = 1e-3, what: 
     return probs
 
 
+def class_ids(labels: Tensor) -> Tensor:
+    """Integer class ids as int64; fractional values are refused (a float image passed as labels), not truncated."""
+    if labels.is_floating_point() or labels.is_complex() or labels.dtype == torch.bool:
+        raise TypeError(f"class ids must be integers, got {labels.dtype}")
+    return labels.long()
+
+
 def one_hot(labels: Tensor, num_classes: int) -> Tensor:
     """Class ids (...) -> float32 one-hot (...,C) (ids outside 0..C-1 clamped to it)."""
-    ids = labels.clamp(0, num_classes - 1).long()
+    ids = class_ids(labels).clamp(0, num_classes - 1)
     out = torch.zeros(*ids.shape, num_classes, dtype=torch.float32, device=ids.device)
     return out.scatter_(-1, ids[..., None], 1.0)  # F.one_hot's int64 (...,C) and its float copy took 20x as long
 
 
 def one_hot_first(labels: Tensor, num_classes: int) -> Tensor:
     """Class ids (...) -> float32 one-hot with the classes first, (C,...) contiguous (ids clamped to 0..C-1)."""
-    ids = labels.clamp(0, num_classes - 1).long()
+    ids = class_ids(labels).clamp(0, num_classes - 1)
     out = torch.zeros(num_classes, *ids.shape, dtype=torch.float32, device=ids.device)
     return out.scatter_(0, ids[None], 1.0)
 

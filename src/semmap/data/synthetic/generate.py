@@ -22,7 +22,7 @@ from semmap.data.synthetic.path import camera_path
 from semmap.data.synthetic.render import SceneArrays, cast, incidence_cos, shade_hits
 from semmap.data.synthetic.sensor import depth_to_mm, noisy_colour, noisy_depth
 from semmap.types import Intrinsics
-from semmap.errors import ConfigError, DataError
+from semmap.errors import ConfigError, DataError, UnknownScenes
 from semmap.utils.io import atomic_path, write_rgb
 
 log = logging.getLogger(__name__)
@@ -183,8 +183,7 @@ def SyntheticScenes(root=None, num_scenes: int = 25, frames_per_scene: int = 36,
         scenes = [scenes] if isinstance(scenes, str) else list(scenes)
         unknown = [s for s in scenes if s not in names]
         if unknown:
-            raise ConfigError(f"scene(s) {unknown} are not among the {num_scenes} synthetic scenes "
-                              f"({names[0]} .. {names[-1]})")
+            raise UnknownScenes(unknown, f"the {num_scenes} synthetic scenes ({names[0]} .. {names[-1]})")
     folder = generate_scenes(root, num_scenes, frames_per_scene, seed, step, progress, only=scenes)  # the picked only
     dataset = ScanNetDataset(folder, scenes=scenes or names, every_n=every_n, image_size=image_size,
                              label_map=folder / TSV_NAME, classes=classes)
