@@ -26,6 +26,7 @@ from semmap.errors import ConfigError, DataError, SemmapError
 from semmap.models.checkpoint import load_segmenter
 from semmap.pipeline import evenly
 from semmap.tasks.map_config import choose_scenes
+from semmap.tasks.splits import dataset_for
 from semmap.tuning.accuracy import AccuracySample, choose_accuracy_model, conditional_mi, fit_accuracy
 from semmap.tuning.density import density, fit_density
 from semmap.tuning.measure import (FramePool, LabelSources, SceneRun, accuracy_sample, check_mobilenet, density_run,
@@ -306,7 +307,10 @@ def run(cfg: DictConfig, output_dir: Path) -> dict:
         raise ConfigError(f"tune.timing_samples={t.timing_samples}: the timing fit needs at least "
                           f"{min_timing_samples(widths)} (its polynomial terms and the CRF's slowdown of the network, "
                           "besides every 4th round held out to measure its error)")
-    dataset = instantiate(cfg.data.dataset)
+    named = list(cfg.task.get("scenes") or [])
+    if named and t.validation_scene and str(t.validation_scene) not in named:
+        named.append(str(t.validation_scene))
+    dataset = dataset_for(cfg.data, named, "task.scenes / tune.validation_scene")
     if not dataset.has_labels:
         raise ConfigError(f"data={cfg.data.name} has no ground-truth labels: task=tune scores settings against them")
     check_data_classes(dataset, configured_class_set(cfg), str(cfg.data.name), "the tuner's maps")
