@@ -30,3 +30,12 @@ class UnknownScenes(ConfigError):
         self.unknown, self.where, self.key = list(unknown), where, key
         verb = "is" if len(self.unknown) == 1 else "are"
         super().__init__(f"{key}: {', '.join(self.unknown)} {verb} not among {where}")
+
+
+def error_chain(error: BaseException | None):
+    """The error, then what caused it (__cause__, else __context__), once each: Hydra wraps a target's own error."""
+    seen = set()
+    while error is not None and id(error) not in seen:
+        seen.add(id(error))
+        yield error
+        error = error.__cause__ or error.__context__

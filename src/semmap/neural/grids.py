@@ -73,12 +73,10 @@ def stacked_planes(plane_sets: list[Tensor]) -> Tensor:
         return plane_sets[0]
     if _REUSED is None or (torch.is_grad_enabled() and any(p.requires_grad for p in plane_sets)):
         return torch.cat(plane_sets)
-    key = tuple((p.data_ptr(), tuple(p.shape), p.dtype, p.device) for p in plane_sets)
-    kept = _REUSED.get(key)
-    if kept is None or any(a is not b for a, b in zip(kept[0], plane_sets)):  # the same tensors, not reused memory
-        kept = (list(plane_sets), torch.cat(plane_sets))
-        _REUSED[key] = kept
-    return kept[1]
+    key = tuple((id(p), p.data_ptr()) for p in plane_sets)  # ids stay unique: the entry holds its sources
+    if key not in _REUSED:
+        _REUSED[key] = (list(plane_sets), torch.cat(plane_sets))
+    return _REUSED[key][1]
 
 
 def sample_plane_sets(plane_sets: list[Tensor], x: Tensor, kind: str = "planes") -> list[Tensor]:
@@ -88,9 +86,8 @@ def sample_plane_sets(plane_sets: list[Tensor], x: Tensor, kind: str = "planes")
     n = len(plane_sets)
     coords = plane_coordinates(x)[:, :, None, :]  # (3,N,1,2)
     planes = stacked_planes(plane_sets)
-    grid = coords.to(planes.dtype)
-    grid = grid[None].expand(n, *grid.shape).reshape(3 * n, *grid.shape[1:]) if n > 1 else grid  # (3n,N,1,2)
-    out = F.grid_sample(planes, grid, mode="bilinear", padding_mode="border", align_corners=True)  # (3n,C,N,1)
+    out = F.grid_sample(planes, coords.repeat(n, 1, 1, 1).to(planes.dtype), mode="bilinear", padding_mode="border",
+                        align_corners=True)  # (3n,C,N,1)
     combined = combine_planes(out[..., 0].reshape(n, 3, *out.shape[1:3]), kind, 1)  # (n,C,N)
     return [part.T for part in combined]
 

@@ -12,7 +12,7 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import MissingMandatoryValue, OmegaConfBaseException
 
-from semmap.errors import ConfigError, SemmapError
+from semmap.errors import ConfigError, SemmapError, error_chain
 from semmap.tasks.setting_checks import check_settings
 from semmap.utils.allocator import keep_freed_memory
 from semmap.utils.io import write_text_atomic
@@ -33,9 +33,7 @@ def output_dir() -> Path:
 
 def user_error_message(error: BaseException) -> str | None:
     """The one-line message for an error that is the user's, or None for a bug."""
-    seen = set()
-    while error is not None and id(error) not in seen:
-        seen.add(id(error))
+    for error in error_chain(error):
         if isinstance(error, SemmapError):
             return str(error)
         if isinstance(error, MissingMandatoryValue):
@@ -43,7 +41,6 @@ def user_error_message(error: BaseException) -> str | None:
             return f"{key} must be set, e.g. on the command line: {key}=..."
         if isinstance(error, OmegaConfBaseException):
             return str(error).splitlines()[0]
-        error = error.__cause__ or error.__context__
     return None
 
 
@@ -195,13 +192,7 @@ def metric_value(report: dict, name: str) -> float:
 
 
 def _caused_by_semmap(error: BaseException | None) -> bool:
-    seen = set()
-    while error is not None and id(error) not in seen:
-        seen.add(id(error))
-        if isinstance(error, SemmapError):
-            return True
-        error = error.__cause__ or error.__context__
-    return False
+    return any(isinstance(e, SemmapError) for e in error_chain(error))
 
 
 def hydra_error_message(error: BaseException) -> str | None:

@@ -7,7 +7,7 @@ from pathlib import Path
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
-from semmap.errors import ConfigError, DataError, UnknownScenes
+from semmap.errors import ConfigError, DataError, UnknownScenes, error_chain
 
 SPLITS = ("train", "val", "test")
 
@@ -64,10 +64,7 @@ def dataset_for(data: DictConfig, scenes, key: str):
     try:
         return instantiate(data.dataset, scenes=list(scenes))
     except Exception as error:  # noqa: BLE001 - Hydra wraps the dataset's own error; only unknown names are renamed
-        unknown, seen = error, set()
-        while unknown is not None and not isinstance(unknown, UnknownScenes) and id(unknown) not in seen:
-            seen.add(id(unknown))
-            unknown = unknown.__cause__ or unknown.__context__
-        if not isinstance(unknown, UnknownScenes):
+        unknown = next((e for e in error_chain(error) if isinstance(e, UnknownScenes)), None)
+        if unknown is None:
             raise
         raise UnknownScenes(unknown.unknown, unknown.where, key) from None
