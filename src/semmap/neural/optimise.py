@@ -54,7 +54,7 @@ def render_view(field: SemanticField, K: Tensor, T_wc: Tensor, height: int, widt
     then the near-surface samples around it (and `render_stratified` over the ray) are rendered. -> rgb (3,H,W),
     depth (H,W) metres (normalised by the opacity), probs (C,H,W), opacity (H,W), hit (H,W) bool (a surface was found).
     `chunk` rays at a time: 512 x 64 coarse samples keep the fused features at 16 MB; 4096 rays made 134 MB tensors,
-    fresh pages from the system at each, and a 160x120 view took 2-3x as long (the same images)."""
+    fresh pages from the system at each: a 160x120 view took 1.6x as long (the same images)."""
     if sampling.surface + sampling.render_stratified < 1:
         raise ValueError(f"Sampling(surface={sampling.surface}, render_stratified={sampling.render_stratified}): "
                          "a view would be rendered with no samples; give one of them at least 1")
